@@ -1,0 +1,34 @@
+"""SDM: sparse deformable models for tagged-MRI cardiac motion and strain.
+
+Implements Yu, Zhang, Huang, Metaxas and Axel, *Sparse Deformable Models with
+Application to Cardiac Motion Analysis*, IPMI 2013.  The public API is
+re-exported here.
+"""
+
+from .errors import (
+    GeometryError,
+    GraphError,
+    InputError,
+    ObservabilityError,
+    OutputError,
+    ParameterError,
+    SDMError,
+    TrackingError,
+)
+from .imageio import CinePlane, CineStudy, PlaneGeometry
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "SDMError",
+    "InputError",
+    "GeometryError",
+    "GraphError",
+    "ObservabilityError",
+    "ParameterError",
+    "TrackingError",
+    "OutputError",
+    "CinePlane",
+    "CineStudy",
+    "PlaneGeometry",
+]

@@ -1,0 +1,142 @@
+"""Meshless neighbourhoods and their weights.
+
+The internal energy of the sparse deformable model (Eq. 1 of the paper) couples
+each point to its neighbours.  Neighbourhoods here are *symmetric*
+(``j in N(i)`` iff ``i in N(j)``): with directed k-NN rows the normal matrix of
+the model has free local modes and is singular.
+
+Weights are Gaussian in the edge length,
+
+.. math:: w_{ij} = \\exp\\left(-\\frac{d_{ij}^2}{2 h^2}\\right),
+
+with ``h`` the median edge length of the graph, so that weights are
+dimensionless, close to 1 for typical edges and smaller for long ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .errors import GraphError, InputError
+
+__all__ = ["NeighborGraph", "build_graph", "check_points"]
+
+
+@dataclass(frozen=True)
+class NeighborGraph:
+    """A symmetric neighbour graph over ``n`` points.
+
+    Attributes
+    ----------
+    edges : ndarray of shape (E, 2), int
+        Directed edges ``(i, j)``; each undirected edge appears in both directions.
+    distances : ndarray of shape (E,)
+        Edge lengths, mm.
+    weights : ndarray of shape (E,)
+        Dimensionless weights ``w_ij`` (module docstring).
+    n_points : int
+        Number of points.
+    """
+
+    edges: np.ndarray
+    distances: np.ndarray
+    weights: np.ndarray
+    n_points: int
+
+    @property
+    def median_distance(self) -> float:
+        """Median neighbour distance, mm."""
+        return float(np.median(self.distances))
+
+    def degree(self) -> np.ndarray:
+        """Number of neighbours of every point, ndarray of shape (n,)."""
+        return np.bincount(self.edges[:, 0], minlength=self.n_points)
+
+    def adjacency(self) -> sp.csr_matrix:
+        """Weighted adjacency matrix, sparse (n, n), symmetric."""
+        i, j = self.edges.T
+        return sp.csr_matrix((self.weights, (i, j)), shape=(self.n_points,) * 2)
+
+
+def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
+    """Validate a point array and return it as ``(n, 3)`` float64.
+
+    Raises
+    ------
+    InputError
+        If the array is not ``(n, 3)`` or holds NaN/inf.
+    """
+    arr = np.asarray(points, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name} must be an (n, 3) array of positions in mm, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} contains NaN or inf; remove or fix those points")
+    return arr
+
+
+def build_graph(
+    points: np.ndarray, *, neighbors: int = 12, radius: float | None = None
+) -> NeighborGraph:
+    """Symmetric neighbour graph of a point cloud.
+
+    Parameters
+    ----------
+    points : ndarray of shape (n, 3)
+        Point positions, mm.
+    neighbors : int, default 12
+        ``k`` of the k-nearest-neighbour graph, symmetrised (an edge exists when
+        either end point has the other among its ``k`` nearest).  Ignored when
+        ``radius`` is given.
+    radius : float, optional
+        If given, connect all pairs closer than ``radius`` (mm) instead.
+
+    Returns
+    -------
+    NeighborGraph
+
+    Raises
+    ------
+    GraphError
+        If the graph is not connected (the motion of a separate component
+        would not be determined by the others), or a point has no neighbour.
+    InputError
+        If ``points`` is malformed or has duplicate points.
+    """
+    pts = check_points(points)
+    n = len(pts)
+    if n < 5:
+        raise InputError(f"points: need at least 5 points for a meshless model, got {n}")
+    tree = cKDTree(pts)
+    if radius is not None:
+        if radius <= 0:
+            raise GraphError(f"radius must be positive (mm), got {radius}")
+        pairs = tree.query_pairs(radius, output_type="ndarray")
+    else:
+        if not 3 <= neighbors < n:
+            raise GraphError(f"neighbors must be in [3, {n - 1}] for {n} points, got {neighbors}")
+        _, idx = tree.query(pts, k=neighbors + 1)
+        rows = np.repeat(np.arange(n), neighbors)
+        pairs = np.column_stack([rows, idx[:, 1:].ravel()])
+    pairs = np.sort(pairs, axis=1)
+    pairs = np.unique(pairs[pairs[:, 0] != pairs[:, 1]], axis=0)
+    edges = np.concatenate([pairs, pairs[:, ::-1]])
+    dist = np.linalg.norm(pts[edges[:, 0]] - pts[edges[:, 1]], axis=1)
+    if np.any(dist == 0):
+        raise InputError("points: duplicate points found; remove repeated positions")
+    if np.any(np.bincount(edges[:, 0], minlength=n) == 0):
+        raise GraphError(f"radius {radius} mm leaves isolated points; use a larger radius")
+    adj = sp.csr_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    n_comp, _ = connected_components(adj, directed=False)
+    if n_comp > 1:
+        raise GraphError(
+            f"the neighbour graph has {n_comp} disconnected components; increase "
+            "`neighbors` (or `radius`) or remove separate point clusters"
+        )
+    h = float(np.median(dist))
+    weights = np.exp(-(dist**2) / (2 * h**2))
+    return NeighborGraph(edges=edges, distances=dist, weights=weights, n_points=n)

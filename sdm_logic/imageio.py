@@ -1,0 +1,402 @@
+"""Cine studies in memory and on disk.
+
+A *cine study* is what a tagged-MRI exam gives SDM: a short-axis (SA) stack and
+optional long-axis (LA) planes, each a 2D+t series of images with its plane
+geometry, and an end-diastolic (ED) label map per plane.
+
+Array conventions follow SimpleITK's ``GetArrayFromImage``: a plane's images are
+``(F, rows, cols)``, indexed ``[frame, j, i]`` where ``i`` runs along the first
+image axis (ITK index x) and ``j`` along the second (ITK index y).  Physical
+coordinates are millimetres in the LPS space of the input files.
+
+On disk a stack is a 4D image ``(x, y, slice, time)`` (NIfTI, NRRD, MHA) whose
+first three axes carry the spatial origin, spacing and direction; a LA plane is
+a stack with one slice.  Label maps are 3D images on the same spatial grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import SimpleITK as sitk
+
+from .errors import GeometryError, InputError
+
+__all__ = [
+    "PlaneGeometry",
+    "CinePlane",
+    "CineStudy",
+    "read_stack",
+    "read_labels",
+    "write_stack",
+    "write_labels",
+]
+
+MYOCARDIUM = 2
+"""Default label of the LV myocardium (ACDC convention)."""
+BLOOD_POOL = 3
+"""Default label of the LV blood pool (ACDC convention)."""
+
+
+@dataclass(frozen=True)
+class PlaneGeometry:
+    """Position of one 2D imaging plane in physical space.
+
+    Attributes
+    ----------
+    origin : ndarray of shape (3,)
+        Physical position (mm, LPS) of the centre of pixel ``(i, j) = (0, 0)``.
+    direction : ndarray of shape (3, 3)
+        Columns are unit vectors: the image ``i`` axis, the image ``j`` axis and
+        the plane normal (ITK direction matrix of the 3D stack).
+    spacing : ndarray of shape (2,)
+        Pixel size along ``i`` and ``j``, mm.
+    thickness : float
+        Slice thickness, mm.
+    """
+
+    origin: np.ndarray
+    direction: np.ndarray
+    spacing: np.ndarray
+    thickness: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "origin", np.asarray(self.origin, float).reshape(3))
+        object.__setattr__(self, "direction", np.asarray(self.direction, float).reshape(3, 3))
+        object.__setattr__(self, "spacing", np.asarray(self.spacing, float).reshape(2))
+        d = self.direction
+        if not np.allclose(d.T @ d, np.eye(3), atol=1e-6):
+            raise GeometryError("PlaneGeometry.direction must be orthonormal (an ITK direction).")
+        if np.any(self.spacing <= 0) or self.thickness <= 0:
+            raise GeometryError("PlaneGeometry spacing and thickness must be positive (mm).")
+
+    @property
+    def basis(self) -> np.ndarray:
+        """In-plane unit vectors, ndarray of shape (3, 2): the observed directions."""
+        return self.direction[:, :2]
+
+    @property
+    def normal(self) -> np.ndarray:
+        """Plane normal, ndarray of shape (3,)."""
+        return self.direction[:, 2]
+
+    def index_to_physical(self, ij: np.ndarray) -> np.ndarray:
+        """Map continuous pixel indices ``(..., 2)`` as ``(i, j)`` to points ``(..., 3)``, mm."""
+        ij = np.asarray(ij, float)
+        return self.origin + (ij * self.spacing) @ self.basis.T
+
+    def physical_to_index(self, points: np.ndarray) -> np.ndarray:
+        """Project points ``(..., 3)`` (mm) into the plane: continuous ``(i, j)``, ``(..., 2)``."""
+        rel = np.asarray(points, float) - self.origin
+        return (rel @ self.basis) / self.spacing
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance ``(...)`` of points ``(..., 3)`` from the plane along its normal, mm."""
+        return (np.asarray(points, float) - self.origin) @ self.normal
+
+
+@dataclass
+class CinePlane:
+    """One 2D+t imaging plane of a cine study.
+
+    Attributes
+    ----------
+    images : ndarray of shape (F, rows, cols)
+        Magnitude images over the cardiac cycle, float.
+    geometry : PlaneGeometry
+        Where the plane lies, mm LPS.
+    labels : ndarray of shape (rows, cols) or None
+        ED label map (``MYOCARDIUM``, ``BLOOD_POOL``, 0 elsewhere) or None.
+    kind : {"SA", "LA"}
+        Short- or long-axis plane.
+    name : str
+        Human-readable identifier, e.g. ``"SA3"`` or ``"LA1"``.
+    """
+
+    images: np.ndarray
+    geometry: PlaneGeometry
+    labels: np.ndarray | None = None
+    kind: str = "SA"
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        self.images = np.asarray(self.images, dtype=np.float32)
+        if self.images.ndim != 3:
+            raise InputError(
+                f"plane {self.name or self.kind}: images must be (frames, rows, cols), "
+                f"got shape {self.images.shape}"
+            )
+        if not np.all(np.isfinite(self.images)):
+            raise InputError(f"plane {self.name or self.kind}: images contain NaN or inf values")
+        if self.labels is not None:
+            self.labels = np.asarray(self.labels).astype(np.int16)
+            if self.labels.shape != self.images.shape[1:]:
+                raise GeometryError(
+                    f"plane {self.name or self.kind}: label map shape {self.labels.shape} does "
+                    f"not match the image grid {self.images.shape[1:]}"
+                )
+        if self.kind not in ("SA", "LA"):
+            raise InputError(f"plane {self.name}: kind must be 'SA' or 'LA', got {self.kind!r}")
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames."""
+        return self.images.shape[0]
+
+
+@dataclass
+class CineStudy:
+    """A tagged cine exam: SA and LA planes sharing one time axis.
+
+    Attributes
+    ----------
+    planes : list of CinePlane
+        All planes, SA first (base to apex), then LA.
+    frame_times : ndarray of shape (F,)
+        Time of each frame after the R wave, s. Frame 0 is end-diastole.
+    rv_insertion : ndarray of shape (3,) or None
+        Anterior RV insertion point (mm, LPS), the origin of AHA sectors.
+    myocardium_label, blood_pool_label : int
+        Label values of the ED label maps.
+    name : str
+        Study identifier.
+    """
+
+    planes: list[CinePlane]
+    frame_times: np.ndarray
+    rv_insertion: np.ndarray | None = None
+    myocardium_label: int = MYOCARDIUM
+    blood_pool_label: int = BLOOD_POOL
+    name: str = "study"
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.frame_times = np.asarray(self.frame_times, float).reshape(-1)
+        if not self.planes:
+            raise InputError("CineStudy needs at least one plane")
+        for p in self.planes:
+            if p.n_frames != self.frame_times.size:
+                raise InputError(
+                    f"plane {p.name}: {p.n_frames} frames but the study has "
+                    f"{self.frame_times.size} frame times; all planes must share the time axis"
+                )
+
+    @property
+    def sa_planes(self) -> list[CinePlane]:
+        """Short-axis planes."""
+        return [p for p in self.planes if p.kind == "SA"]
+
+    @property
+    def la_planes(self) -> list[CinePlane]:
+        """Long-axis planes."""
+        return [p for p in self.planes if p.kind == "LA"]
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames."""
+        return self.frame_times.size
+
+
+def _read_image(path: str | Path) -> sitk.Image:
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: file or folder does not exist")
+    try:
+        if path.is_dir():
+            return _read_dicom_series(path)
+        return sitk.ReadImage(str(path))
+    except RuntimeError as exc:  # SimpleITK raises RuntimeError on unreadable files
+        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
+        raise InputError(f"{path}: cannot read image ({first})") from None
+
+
+def _read_dicom_series(folder: Path) -> sitk.Image:
+    """Read a DICOM cine folder as a 4D image (x, y, slice, time).
+
+    Files are grouped by slice position (along the slice normal) and ordered by
+    trigger time within each position.
+    """
+    reader = sitk.ImageFileReader()
+    entries = []
+    for f in sorted(folder.iterdir()):
+        if not f.is_file():
+            continue
+        reader.SetFileName(str(f))
+        try:
+            reader.ReadImageInformation()
+        except RuntimeError:
+            continue
+        keys = set(reader.GetMetaDataKeys())
+        trigger = float(reader.GetMetaData("0018|1060")) if "0018|1060" in keys else 0.0
+        entries.append((f, np.array(reader.GetOrigin()), trigger))
+    if not entries:
+        raise InputError(f"{folder}: no readable DICOM files in this folder")
+    first = sitk.ReadImage(str(entries[0][0]))
+    normal = np.array(first.GetDirection()).reshape(3, 3)[:, 2]
+    positions = np.round([float(o @ normal) for _, o, _ in entries], 3)
+    slices = sorted(set(positions))
+    by_slice = [
+        sorted((e for e, p in zip(entries, positions) if p == pos), key=lambda e: e[2])
+        for pos in slices
+    ]
+    counts = {len(g) for g in by_slice}
+    if len(counts) != 1:
+        raise InputError(f"{folder}: slice positions have different numbers of frames {counts}")
+    # (t, slice, y, x) array; geometry from the most basal-first slice
+    arr = np.stack(
+        [[sitk.GetArrayFromImage(sitk.ReadImage(str(e[0])))[0] for e in g] for g in by_slice],
+        axis=1,
+    )
+    img = sitk.GetImageFromArray(arr.astype(np.float32))
+    lowest = by_slice[0][0]
+    dz = (slices[1] - slices[0]) if len(slices) > 1 else first.GetSpacing()[2]
+    triggers = [e[2] for e in by_slice[0]]
+    dt = float(np.median(np.diff(triggers))) / 1000.0 if len(triggers) > 1 else 1.0
+    direction = np.eye(4)
+    direction[:3, :3] = np.array(first.GetDirection()).reshape(3, 3)
+    img.SetOrigin(tuple(lowest[1]) + (0.0,))
+    img.SetSpacing(first.GetSpacing()[:2] + (float(dz), dt if dt > 0 else 1.0))
+    img.SetDirection(tuple(direction.ravel()))
+    return img
+
+
+def _spatial_geometry(img: sitk.Image, path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    dim = img.GetDimension()
+    direction = np.array(img.GetDirection()).reshape(dim, dim)[:3, :3]
+    origin = np.array(img.GetOrigin())[:3]
+    spacing = np.array(img.GetSpacing())[:3]
+    if not np.allclose(direction.T @ direction, np.eye(3), atol=1e-4):
+        raise GeometryError(f"{path}: the spatial direction matrix is not orthonormal")
+    return origin, direction, spacing
+
+
+def read_stack(
+    path: str | Path, *, kind: str = "SA", thickness: float | None = None, name: str | None = None
+) -> tuple[list[CinePlane], np.ndarray]:
+    """Read a cine stack (4D image ``x, y, slice, time``) into planes.
+
+    Parameters
+    ----------
+    path : str or Path
+        NIfTI, NRRD or MHA 4D file, or a DICOM folder.
+    kind : {"SA", "LA"}
+        Plane kind given to every slice.
+    thickness : float, optional
+        Slice thickness in mm; defaults to the slice spacing.
+    name : str, optional
+        Prefix of plane names; defaults to ``kind``.
+
+    Returns
+    -------
+    planes : list of CinePlane
+        One plane per slice, in file order, without labels.
+    frame_times : ndarray of shape (F,)
+        Frame times, s (from the 4th spacing; 1 s per frame when it is missing).
+    """
+    img = _read_image(path)
+    if img.GetDimension() != 4:
+        raise InputError(
+            f"{path}: a cine stack must be a 4D image (x, y, slice, time), got a "
+            f"{img.GetDimension()}D image; write each frame as a volume of a 4D file"
+        )
+    origin, direction, spacing = _spatial_geometry(img, path)
+    arr = sitk.GetArrayFromImage(img).astype(np.float32)  # (t, slice, y, x)
+    if arr.shape[0] < 2:
+        raise InputError(f"{path}: a cine needs at least 2 frames, got {arr.shape[0]}")
+    dt = float(img.GetSpacing()[3])
+    frame_times = np.arange(arr.shape[0]) * dt
+    prefix = name or kind
+    planes = []
+    for k in range(arr.shape[1]):
+        geo = PlaneGeometry(
+            origin=origin + k * spacing[2] * direction[:, 2],
+            direction=direction,
+            spacing=spacing[:2],
+            thickness=float(thickness or spacing[2]),
+        )
+        label = f"{prefix}{k}" if arr.shape[1] > 1 else prefix
+        planes.append(CinePlane(arr[:, k], geo, None, kind, label))
+    return planes, frame_times
+
+
+def read_labels(path: str | Path, planes: list[CinePlane]) -> None:
+    """Read a 3D label map on the grid of ``planes`` and attach it to them in place.
+
+    Raises
+    ------
+    GeometryError
+        If the label map's grid (size, origin, spacing, direction) differs from the planes'.
+    """
+    img = _read_image(path)
+    if img.GetDimension() == 4:
+        img = img[:, :, :, 0]
+    if img.GetDimension() != 3:
+        raise InputError(f"{path}: a label map must be a 3D image, got {img.GetDimension()}D")
+    origin, direction, spacing = _spatial_geometry(img, path)
+    arr = sitk.GetArrayFromImage(img)
+    if not np.allclose(arr, np.round(arr)):
+        raise InputError(f"{path}: a label map must hold integer labels")
+    g = planes[0].geometry
+    if (
+        arr.shape[0] != len(planes)
+        or arr.shape[1:] != planes[0].images.shape[1:]
+        or not np.allclose(origin, g.origin, atol=1e-3)
+        or not np.allclose(direction, g.direction, atol=1e-4)
+        or not np.allclose(spacing[:2], g.spacing, rtol=1e-4)
+    ):
+        raise GeometryError(
+            f"{path}: label map grid (size {arr.shape[::-1]}, origin {np.round(origin, 3)}) "
+            f"does not match the image stack (size "
+            f"{planes[0].images.shape[:0:-1] + (len(planes),)}, origin {np.round(g.origin, 3)}); "
+            "resample the labels onto the cine grid"
+        )
+    for k, p in enumerate(planes):
+        p.labels = arr[k].astype(np.int16)
+
+
+def _slice_spacing(planes: list[CinePlane]) -> float:
+    """Spacing of parallel planes along their normal, mm (the thickness for one plane)."""
+    g = planes[0].geometry
+    if len(planes) == 1:
+        return g.thickness
+    dz = float(g.distance(planes[1].geometry.origin))
+    if dz <= 0:
+        raise GeometryError("planes of a stack must be ordered along their normal")
+    return dz
+
+
+def write_stack(path: str | Path, planes: list[CinePlane], frame_times: np.ndarray) -> None:
+    """Write parallel, evenly spaced planes as one 4D image ``(x, y, slice, time)``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (``.nii.gz``, ``.nrrd``, ``.mha``).
+    planes : list of CinePlane
+        Planes sharing orientation, pixel grid and slice spacing.
+    frame_times : ndarray of shape (F,)
+        Frame times, s; their spacing is stored as the 4th spacing.
+    """
+    arr = np.stack([p.images for p in planes], axis=1)  # (t, slice, y, x)
+    img = sitk.GetImageFromArray(arr)
+    g, dz = planes[0].geometry, _slice_spacing(planes)
+    dt = float(np.median(np.diff(frame_times))) if len(frame_times) > 1 else 1.0
+    direction = np.eye(4)
+    direction[:3, :3] = g.direction
+    img.SetOrigin(tuple(g.origin) + (float(frame_times[0]),))
+    img.SetSpacing(tuple(g.spacing) + (dz, dt))
+    img.SetDirection(tuple(direction.ravel()))
+    sitk.WriteImage(img, str(path), useCompression=True)
+
+
+def write_labels(path: str | Path, planes: list[CinePlane]) -> None:
+    """Write the ED label maps of parallel planes as one 3D image on their grid."""
+    arr = np.stack([p.labels for p in planes], axis=0).astype(np.uint8)
+    img = sitk.GetImageFromArray(arr)
+    g, dz = planes[0].geometry, _slice_spacing(planes)
+    img.SetOrigin(tuple(g.origin))
+    img.SetSpacing(tuple(g.spacing) + (dz,))
+    img.SetDirection(tuple(g.direction.ravel()))
+    sitk.WriteImage(img, str(path), useCompression=True)
