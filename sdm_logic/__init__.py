@@ -16,6 +16,9 @@ from .errors import (
     TrackingError,
 )
 from .imageio import CinePlane, CineStudy, PlaneGeometry
+from .solver import Fit, SparseDeformableModel
+from .strain import Strain, StrainCurves, aha_segments, deformation_gradients, green_lagrange
+from .vtkio import atomic_output_dir, frame_grid, write_series
 
 __version__ = "0.1.0"
 
@@ -31,4 +34,14 @@ __all__ = [
     "CinePlane",
     "CineStudy",
     "PlaneGeometry",
+    "SparseDeformableModel",
+    "Fit",
+    "Strain",
+    "StrainCurves",
+    "aha_segments",
+    "deformation_gradients",
+    "green_lagrange",
+    "atomic_output_dir",
+    "frame_grid",
+    "write_series",
 ]

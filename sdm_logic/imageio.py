@@ -238,7 +238,7 @@ def _read_dicom_series(folder: Path) -> sitk.Image:
     positions = np.round([float(o @ normal) for _, o, _ in entries], 3)
     slices = sorted(set(positions))
     by_slice = [
-        sorted((e for e, p in zip(entries, positions) if p == pos), key=lambda e: e[2])
+        sorted((e for e, p in zip(entries, positions, strict=True) if p == pos), key=lambda e: e[2])
         for pos in slices
     ]
     counts = {len(g) for g in by_slice}
@@ -262,7 +262,9 @@ def _read_dicom_series(folder: Path) -> sitk.Image:
     return img
 
 
-def _spatial_geometry(img: sitk.Image, path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _spatial_geometry(
+    img: sitk.Image, path: str | Path
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     dim = img.GetDimension()
     direction = np.array(img.GetDirection()).reshape(dim, dim)[:3, :3]
     origin = np.array(img.GetOrigin())[:3]

@@ -1,0 +1,334 @@
+"""Public interface of the sparse deformable model solver."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from ..errors import InputError, ObservabilityError, ParameterError
+from ..graph import NeighborGraph, build_graph, check_points
+from .iterations import Solution, solve_l1, solve_l1l2, solve_ldm
+from .system import NormalSystem, build_K, normalise
+
+__all__ = ["Method", "Fit", "SparseDeformableModel", "METHODS"]
+
+Method = Literal["ldm", "l1", "l1l2"]
+METHODS: tuple[str, ...] = ("ldm", "l1", "l1l2")
+
+DEFAULT_RIDGE = 1e-11
+"""Default ridge toward identity transforms, relative to the mean diagonal of the
+normal matrix.  Its effect on positions is below 1e-6 mm (tested by scaling it
+by 100)."""
+
+
+@dataclass
+class Fit:
+    """Result of :meth:`SparseDeformableModel.fit`.
+
+    Attributes
+    ----------
+    positions : ndarray of shape (n, 3) or (F, n, 3)
+        Deformed positions of every model point, mm.
+    outliers : ndarray of shape (m, k) or (F, m, k)
+        Sparse gross-error estimate ``e`` in the observed directions (basis
+        coordinates, mm); zero in unobserved (padding) slots.  For ``ldm`` all
+        zeros; for ``l1`` the residual, which the L1 fit makes sparse.
+    residuals : ndarray of shape (m, k) or (F, m, k)
+        Observed residuals ``B^T (D_c T - V'_c)``, mm.
+    energy : ndarray of shape (n_iter,)
+        Objective (Eq. 3, 4 or 5, summed over frames) after every iteration.
+    converged : bool
+        Whether the iteration met its tolerance.
+    method : str
+        ``"ldm"``, ``"l1"`` or ``"l1l2"``.
+    lam, gamma : float
+        Parameters used (``gamma`` is NaN for ``ldm`` and ``l1``).
+    """
+
+    positions: np.ndarray
+    outliers: np.ndarray
+    residuals: np.ndarray
+    energy: np.ndarray
+    converged: bool
+    method: str
+    lam: float
+    gamma: float
+
+    @property
+    def n_iter(self) -> int:
+        """Number of iterations run."""
+        return len(self.energy)
+
+
+class SparseDeformableModel:
+    """Meshless sparse deformable model of Yu et al. (IPMI 2013).
+
+    Each point carries an affine transform; the internal energy ``||K T||^2``
+    (Eq. 1-2) keeps neighbouring transforms alike and the external energy pulls
+    control points to their observed targets with an L2 (LDM, Eq. 3), L1
+    (Eq. 4) or L2 + sparse-outlier (Eq. 5) penalty.
+
+    Parameters
+    ----------
+    points : ndarray of shape (n, 3)
+        Reference (undeformed) positions, mm.
+    neighbors : int, default 12
+        ``k`` of the symmetrised k-NN neighbourhoods (ignored with ``graph``
+        or ``radius``).
+    radius : float, optional
+        Radius neighbourhoods instead of k-NN, mm.
+    graph : NeighborGraph, optional
+        A ready neighbour graph over ``points``.
+    ridge : float, default 1e-11
+        Ridge toward the identity transforms, relative to the mean diagonal of
+        the normal matrix.
+
+    Examples
+    --------
+    >>> sdm = SparseDeformableModel(points, neighbors=12)          # doctest: +SKIP
+    >>> fit = sdm.fit(control_idx, targets, method="l1l2")          # doctest: +SKIP
+    >>> fit.positions.shape                                         # doctest: +SKIP
+    (n, 3)
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        *,
+        neighbors: int = 12,
+        radius: float | None = None,
+        graph: NeighborGraph | None = None,
+        ridge: float = DEFAULT_RIDGE,
+    ) -> None:
+        self.points = check_points(points)
+        if graph is None:
+            graph = build_graph(self.points, neighbors=neighbors, radius=radius)
+        elif graph.n_points != len(self.points):
+            raise InputError(
+                f"graph has {graph.n_points} points but points has {len(self.points)}"
+            )
+        if not (np.isfinite(ridge) and ridge >= 0):
+            raise ParameterError(f"ridge must be a finite number >= 0, got {ridge}")
+        self.graph = graph
+        self.ridge = float(ridge)
+        self._vh, _, _ = normalise(self.points)
+        self.K = build_K(self._vh, graph)
+
+    @property
+    def n_points(self) -> int:
+        """Number of model points."""
+        return len(self.points)
+
+    def default_gamma(self) -> float:
+        """One tenth of the median neighbour distance, mm (paper, Sec. 3.1)."""
+        return 0.1 * self.graph.median_distance
+
+    def system(
+        self,
+        control_idx: np.ndarray,
+        *,
+        lam: float = 1.0,
+        basis: np.ndarray | None = None,
+        dense: bool | None = None,
+    ) -> NormalSystem:
+        """Factorize the normal matrix for a control set (reusable across :meth:`fit` calls).
+
+        ``control_idx``, ``lam`` and ``basis`` are as in :meth:`fit`; ``dense``
+        forces (True) or forbids (False) the dense control-space responses,
+        which by default are formed when they fit in memory.
+        """
+        idx = self._check_control_idx(control_idx)
+        lam = _check_positive(lam, "lam")
+        basis = self._check_basis(basis, len(idx))
+        _check_observability(self._vh[idx], basis)
+        return NormalSystem(self.K, self._vh, idx, basis, lam, self.ridge, dense)
+
+    def fit(
+        self,
+        control_idx: np.ndarray,
+        targets: np.ndarray,
+        *,
+        method: Method = "l1l2",
+        lam: float = 1.0,
+        gamma: float | None = None,
+        basis: np.ndarray | None = None,
+        group: bool = False,
+        tol: float = 1e-6,
+        max_iter: int | None = None,
+        system: NormalSystem | None = None,
+    ) -> Fit:
+        """Deform the model so that control points follow their targets.
+
+        Parameters
+        ----------
+        control_idx : ndarray of shape (m,), int
+            Indices of the control points among ``points`` (distinct).
+        targets : ndarray of shape (m, 3) or (F, m, 3)
+            Observed positions of the control points, mm; one set per frame or
+            sample.  With ``basis`` only the observed components matter.
+        method : {"ldm", "l1", "l1l2"}, default "l1l2"
+            Eq. 3, Eq. 4 or Eq. 5 of the paper.
+        lam : float, default 1.0
+            Stiffness weight ``lambda`` of the external energy (> 0).
+        gamma : float, optional
+            Sparsity weight of Eq. 5 (mm, >= 0); default one tenth of the median
+            neighbour distance.  Only for ``l1l2``.
+        basis : ndarray of shape (m, 3, k), optional
+            Orthonormal observed directions per control point, ``k`` <= 3;
+            all-zero columns are padding (e.g. a tag-line point seen along one
+            direction in a ``k = 2`` array).  Default: all three axes.
+        group : bool, default False
+            Treat each control point's error vector as one group (block soft
+            thresholding): an outlier point is rejected as a whole.
+        tol : float, default 1e-6
+            Relative tolerance of the iterations.
+        max_iter : int, optional
+            Iteration cap (default 500 for ``l1l2``, 5000 for ``l1``).
+        system : NormalSystem, optional
+            A factorization from :meth:`system` with the same control set,
+            ``lam`` and ``basis`` (then those arguments are not re-checked).
+
+        Returns
+        -------
+        Fit
+
+        References
+        ----------
+        Yu et al., IPMI 2013, Eq. 3-8.
+        """
+        if method not in METHODS:
+            raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
+        if system is None:
+            system = self.system(control_idx, lam=lam, basis=basis)
+        elif not np.array_equal(system.control_idx, control_idx):
+            raise InputError("system was factorized for another control_idx; pass the same one")
+        Y, single = self._observed_displacements(system, system.control_idx, targets)
+        tol = _check_positive(tol, "tol")
+        groups = _group_starts(system.obs_point) if group else None
+        if method == "ldm":
+            sol, g = solve_ldm(system, Y), np.nan
+        elif method == "l1l2":
+            g = self.default_gamma() if gamma is None else _check_gamma(gamma)
+            sol = solve_l1l2(system, Y, g, groups, tol=tol, max_iter=max_iter or 500)
+        else:
+            sol, g = solve_l1(system, Y, groups, tol=tol, max_iter=max_iter or 5000), np.nan
+        return self._package(system, sol, Y, single, method, g)
+
+    # -- helpers ---------------------------------------------------------------
+    def _observed_displacements(
+        self, system: NormalSystem, idx: np.ndarray, targets: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
+        tgt = np.asarray(targets, dtype=float)
+        single = tgt.ndim == 2
+        if single:
+            tgt = tgt[None]
+        if tgt.ndim != 3 or tgt.shape[1:] != (len(idx), 3):
+            raise InputError(
+                f"targets must be (m, 3) or (F, m, 3) with m = {len(idx)} control points, "
+                f"got shape {np.shape(targets)}"
+            )
+        if not np.all(np.isfinite(tgt)):
+            raise InputError("targets contain NaN or inf; drop those control points")
+        disp = tgt - self.points[idx]  # (F, m, 3)
+        Y = np.einsum("fqd,qd->qf", disp[:, system.obs_point], system.directions)
+        return np.ascontiguousarray(Y), single
+
+    def _package(
+        self,
+        system: NormalSystem,
+        sol: Solution,
+        Y: np.ndarray,
+        single: bool,
+        method: str,
+        gamma: float,
+    ) -> Fit:
+        positions = self.points + system.displacements(sol.S)
+        m, k = system.mask.shape
+
+        def unflatten(a: np.ndarray) -> np.ndarray:
+            out = np.zeros((a.shape[1], m, k))
+            out[:, system.mask] = a.T
+            return out[0] if single else out
+
+        return Fit(
+            positions=positions[0] if single else positions,
+            outliers=unflatten(sol.e),
+            residuals=unflatten(sol.P - Y),
+            energy=sol.energy,
+            converged=sol.converged,
+            method=method,
+            lam=system.lam,
+            gamma=gamma,
+        )
+
+    def _check_control_idx(self, control_idx: np.ndarray) -> np.ndarray:
+        idx = np.asarray(control_idx)
+        if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer):
+            raise InputError(
+                f"control_idx must be a non-empty 1D array of integer point indices, "
+                f"got dtype {idx.dtype} shape {idx.shape}"
+            )
+        if idx.min() < 0 or idx.max() >= self.n_points:
+            raise InputError(
+                f"control_idx out of range: indices must lie in [0, {self.n_points - 1}]"
+            )
+        if len(np.unique(idx)) != len(idx):
+            raise InputError("control_idx has repeated indices; each control point once")
+        return idx.astype(np.int64)
+
+    @staticmethod
+    def _check_basis(basis: np.ndarray | None, m: int) -> np.ndarray | None:
+        if basis is None:
+            return None
+        B = np.asarray(basis, dtype=float)
+        if B.ndim != 3 or B.shape[0] != m or B.shape[1] != 3 or not 1 <= B.shape[2] <= 3:
+            raise InputError(f"basis must have shape (m, 3, k) with m = {m}, k <= 3, got {B.shape}")
+        if not np.all(np.isfinite(B)):
+            raise InputError("basis contains NaN or inf")
+        norms = np.linalg.norm(B, axis=1)
+        used = norms > 0.5
+        gram = np.einsum("mdi,mdj->mij", B, B)
+        expect = np.einsum("mi,ij->mij", used.astype(float), np.eye(B.shape[2]))
+        if np.any(np.abs(norms[~used]) > 1e-12) or not np.allclose(gram, expect, atol=1e-8):
+            raise InputError(
+                "basis must hold orthonormal direction vectors per control point (zero "
+                "columns allowed as padding); orthonormalise it, e.g. with np.linalg.qr"
+            )
+        if np.any(~used.any(axis=1)):
+            raise InputError("basis: every control point needs at least one observed direction")
+        return B
+
+
+def _group_starts(obs_point: np.ndarray) -> np.ndarray:
+    return np.flatnonzero(np.r_[True, obs_point[1:] != obs_point[:-1]])
+
+
+def _check_positive(value: float, name: str) -> float:
+    if not (np.isscalar(value) and np.isfinite(value) and value > 0):
+        raise ParameterError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _check_gamma(gamma: float) -> float:
+    if not (np.isscalar(gamma) and np.isfinite(gamma) and gamma >= 0):
+        raise ParameterError(f"gamma must be a finite number >= 0 (mm), got {gamma!r}")
+    return float(gamma)
+
+
+def _check_observability(vh_c: np.ndarray, basis: np.ndarray | None) -> None:
+    """The observations must determine a global affine motion (12 parameters)."""
+    if basis is None:
+        rank = np.linalg.matrix_rank(vh_c, tol=1e-8 * np.sqrt(len(vh_c)))
+        ok = rank == 4
+    else:
+        rows = np.einsum("ma,mdk->mkad", vh_c, basis).reshape(-1, 12)
+        rows = rows[np.linalg.norm(rows, axis=1) > 0]
+        ok = len(rows) >= 12 and np.linalg.matrix_rank(rows, tol=1e-8 * np.sqrt(len(rows))) == 12
+    if not ok:
+        raise ObservabilityError(
+            "the observed control points do not determine a global affine motion: need at "
+            "least 4 affinely independent (non-coplanar) control points, observed along "
+            "enough directions; add control points off the plane of the others"
+        )

@@ -1,0 +1,272 @@
+"""Linear algebra of the sparse deformable model: ``K``, ``D``, observations, one factorization.
+
+Unknowns are the per-point affine transforms ``T`` of shape ``(4n, 3)``
+(Sec. 2 of the paper); the three output coordinates share the normal matrix
+``A = K^T K + lam D_c^T D_c`` of size ``4n``, which is factorized **once** per
+control set and ``lam``.  Homogeneous coordinates are taken in *normalised*
+coordinates ``((x - c) / s, 1)``: a reparametrisation of ``T`` that leaves
+``K T`` and ``D T`` (every energy and deformed position) unchanged and cuts the
+condition number of ``A`` by orders of magnitude
+(``shared/notes/solver-measurements.md``).
+
+Everything the iterations need lives in control space.  With the factor, the
+*response* ``G_c = lam D_c A^-1 D_c^T`` (m, m) maps control targets to fitted
+control positions and ``G = lam D A^-1 D_c^T`` (n, m) to all positions; both are
+formed with one multi-column triangular solve when they fit in memory, and then
+every iteration, frame and sample costs dense products only.
+
+Partial observations (a control point seen along ``k < 3`` orthonormal
+directions ``B``, unseen along their complement ``N``) are exact without a
+larger system: ``||B^T (x - y)||^2 = min_w ||x - (B B^T y + N w)||^2``, so the
+unseen components ``w`` are extra unknowns of a full-observation problem.
+Eliminating ``T`` leaves the quadratic ``lam u^T (I - H) u`` in
+``u = B s + N w`` (``H = G_c`` per coordinate), minimised in closed form by
+``w = -(N^T (I - H) N)^-1 N^T (I - H) B s``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+from cholespy import CholeskySolverD, MatrixType
+
+from ..errors import ObservabilityError, ParameterError
+from ..graph import NeighborGraph
+
+__all__ = ["normalise", "build_K", "build_D", "NormalSystem"]
+
+DENSE_BYTES = 512 * 2**20
+"""Memory allowed for the dense responses ``G_c`` and ``G`` (bytes)."""
+_CHUNK = 256
+"""Right-hand-side columns per triangular solve when forming the responses."""
+
+
+def normalise(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Homogeneous coordinates of points centred and scaled to unit RMS radius.
+
+    Parameters
+    ----------
+    points : ndarray of shape (n, 3)
+        Positions, mm.
+
+    Returns
+    -------
+    vh : ndarray of shape (n, 4)
+        ``((x - c) / s, 1)``.
+    c : ndarray of shape (3,)
+        Centroid, mm.
+    s : float
+        RMS distance from the centroid, mm.
+    """
+    c = points.mean(axis=0)
+    s = float(np.sqrt(np.mean(np.sum((points - c) ** 2, axis=1))))
+    vh = np.column_stack([(points - c) / s, np.ones(len(points))])
+    return vh, c, s
+
+
+def build_K(vh: np.ndarray, graph: NeighborGraph) -> sp.csr_matrix:
+    """Internal-energy matrix ``K`` of Eq. 1-2, sparse ``(E, 4n)``.
+
+    Row ``e`` for the directed edge ``(i, j)`` is ``w_ij (v_i^T`` in block ``i``
+    ``- v_i^T`` in block ``j)``, so ``(K T)_e = w_ij (T_i - T_j)^T v_i`` and
+    ``||K T||^2`` is Eq. 1.
+    """
+    i, j = graph.edges.T
+    n_edges = len(i)
+    wv = graph.weights[:, None] * vh[i]  # (E, 4)
+    rows = np.repeat(np.arange(n_edges), 8)
+    cols = np.concatenate([4 * i[:, None] + np.arange(4), 4 * j[:, None] + np.arange(4)], axis=1)
+    vals = np.concatenate([wv, -wv], axis=1)
+    return sp.csr_matrix(
+        (vals.ravel(), (rows, cols.ravel())), shape=(n_edges, 4 * graph.n_points)
+    )
+
+
+def build_D(vh: np.ndarray, idx: np.ndarray | None = None) -> sp.csr_matrix:
+    """Position matrix ``D`` (or its control rows ``D_c``), sparse ``(len(idx), 4n)``.
+
+    ``(D T)_r = T_{idx_r}^T v_{idx_r}``: the deformed position of point ``idx_r``.
+    """
+    n = len(vh)
+    idx = np.arange(n) if idx is None else np.asarray(idx)
+    rows = np.repeat(np.arange(len(idx)), 4)
+    cols = (4 * idx[:, None] + np.arange(4)).ravel()
+    return sp.csr_matrix((vh[idx].ravel(), (rows, cols)), shape=(len(idx), 4 * n))
+
+
+def _cholesky(A: sp.spmatrix) -> CholeskySolverD:
+    A = A.tocoo()
+    return CholeskySolverD(
+        A.shape[0], A.row.astype(np.int32), A.col.astype(np.int32), A.data, MatrixType.COO
+    )
+
+
+def _complements(basis: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Unit vectors completing each control point's observed directions, (m, 3, 3).
+
+    Slot ``j`` of point ``c`` holds an unobserved direction where ``mask`` is
+    False (padding slots are filled first), zero otherwise.
+    """
+    m = len(basis)
+    N = np.zeros((m, 3, 3))
+    for k in range(1, 4):  # points with k observed directions, vectorised per k
+        sel = np.flatnonzero(mask.sum(axis=1) == k)
+        if k == 3 or sel.size == 0:
+            continue
+        Bk = np.stack([basis[c][:, mask[c]] for c in sel])  # (s, 3, k)
+        proj = np.eye(3) - Bk @ np.swapaxes(Bk, 1, 2)
+        u, _, _ = np.linalg.svd(proj)
+        N[sel, :, : 3 - k] = u[:, :, : 3 - k]
+    return N
+
+
+class NormalSystem:
+    """The factorized normal equations of Eq. 6 for one control set.
+
+    Works with *displacement transforms* ``t = T - T_id`` (``T_id`` maps every
+    point to itself and ``K T_id = 0``): for observed displacements ``s`` it
+    solves ``min_t ||K t||^2 + lam ||B^T (D_c t) - s||^2 + rho ||t||^2``.  This
+    is Eq. 6 shifted by the identity (same energies and positions);
+    ``rho`` is a tiny ridge for numerical safety.
+
+    Parameters
+    ----------
+    K : sparse (E, 4n)
+        Internal-energy matrix.
+    vh : ndarray of shape (n, 4)
+        Normalised homogeneous coordinates.
+    control_idx : ndarray of shape (m,)
+        Control point indices.
+    basis : ndarray of shape (m, 3, k) or None
+        Observed unit directions (zero columns are padding); None = x, y, z.
+    lam : float
+        Stiffness weight of the external energy.
+    ridge : float
+        Ridge relative to the mean diagonal of the normal matrix.
+    dense : bool, optional
+        Form the dense responses (default: when they fit in ``DENSE_BYTES``).
+    """
+
+    def __init__(
+        self,
+        K: sp.csr_matrix,
+        vh: np.ndarray,
+        control_idx: np.ndarray,
+        basis: np.ndarray | None,
+        lam: float,
+        ridge: float,
+        dense: bool | None = None,
+    ) -> None:
+        n, m = len(vh), len(control_idx)
+        self.n, self.m, self.lam = n, m, lam
+        self.control_idx = control_idx
+        self.partial = basis is not None
+        if basis is None:
+            basis = np.broadcast_to(np.eye(3), (m, 3, 3))
+        self.mask = np.linalg.norm(basis, axis=1) > 0.5  # (m, k) observed slots
+        obs_c, obs_slot = np.nonzero(self.mask)
+        self.obs_point = obs_c  # (q,) control number of each observation, sorted
+        self.directions = basis[obs_c, :, obs_slot]  # (q, 3)
+        self.q = len(obs_c)
+        self.D = build_D(vh)
+        self.Dc = build_D(vh, control_idx)
+        A = (K.T @ K + lam * (self.Dc.T @ self.Dc)).tocsr()
+        self.rho = ridge * float(A.diagonal().mean())
+        self._factor = _cholesky(A + self.rho * sp.eye(A.shape[0]))
+        fits = (m + n) * m * 8 <= DENSE_BYTES
+        if dense is None:
+            dense = fits
+        if self.partial and not dense:
+            raise ParameterError(
+                f"{m} partially observed control points need a {m} x {m} dense response "
+                f"(over {DENSE_BYTES // 2**20} MB): use fewer control points"
+            )
+        self.Gc: np.ndarray | None = None
+        self.G: np.ndarray | None = None
+        if dense:
+            self._form_responses()
+        if self.partial:
+            self._prepare_unseen(basis)
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        """Solve ``A x = b`` for ``b`` of shape (4n, r)."""
+        b = np.ascontiguousarray(b)
+        out = np.empty_like(b)
+        self._factor.solve(b, out)
+        return out
+
+    def _form_responses(self) -> None:
+        Gc = np.empty((self.m, self.m))
+        G = np.empty((self.n, self.m))
+        DcT = self.Dc.T.tocsc()
+        for start in range(0, self.m, _CHUNK):
+            stop = min(start + _CHUNK, self.m)
+            Z = self.lam * self._solve(DcT[:, start:stop].toarray())
+            Gc[:, start:stop] = self.Dc @ Z
+            G[:, start:stop] = self.D @ Z
+        self.Gc, self.G = Gc, G
+
+    def _prepare_unseen(self, basis: np.ndarray) -> None:
+        N = _complements(basis, self.mask)
+        un_c, un_slot = np.nonzero(np.linalg.norm(N, axis=1) > 0.5)
+        self._un_point = un_c
+        self._un_dirs = N[un_c, :, un_slot]  # (p, 3)
+        # M = N^T (I - H) N with H = Gc per coordinate
+        dots = self._un_dirs @ self._un_dirs.T
+        M = np.eye(len(un_c)) - self.Gc[np.ix_(un_c, un_c)] * dots
+        try:
+            self._M = la.cho_factor(M)
+        except la.LinAlgError:
+            raise ObservabilityError(
+                "the unobserved (through-plane) motion of some control points is not "
+                "determined by the model; add observations from other planes"
+            ) from None
+
+    # -- control-space operators ---------------------------------------------
+    def _respond(self, u: np.ndarray) -> np.ndarray:
+        """Fitted control displacements ``H u`` for control targets ``u`` (m, 3, r)."""
+        m, _, r = u.shape
+        if self.Gc is not None:
+            return (self.Gc @ u.reshape(m, 3 * r)).reshape(m, 3, r)
+        rhs = self.lam * (self.Dc.T @ u.reshape(m, 3 * r))
+        return (self.Dc @ self._solve(rhs)).reshape(m, 3, r)
+
+    def _full_targets(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Full 3D control targets ``u`` (m, 3, r) and their response ``H u``."""
+        r = S.shape[1]
+        u = np.zeros((self.m, 3, r))
+        np.add.at(u, self.obs_point, self.directions[:, :, None] * S[:, None, :])
+        Hu = self._respond(u)
+        if self.partial:
+            resid = u - Hu
+            rhs = -np.einsum("pd,pdr->pr", self._un_dirs, resid[self._un_point])
+            w = la.cho_solve(self._M, rhs)
+            un = np.zeros_like(u)
+            np.add.at(un, self._un_point, self._un_dirs[:, :, None] * w[:, None, :])
+            u = u + un
+            Hu = Hu + self._respond(un)
+        return u, Hu
+
+    def predict(self, S: np.ndarray) -> np.ndarray:
+        """Model observations, (q, r), for observed displacement vectors ``S`` (q, r)."""
+        _, Hu = self._full_targets(S)
+        return np.einsum("qd,qdr->qr", self.directions, Hu[self.obs_point])
+
+    def displacements(self, S: np.ndarray) -> np.ndarray:
+        """Displacements of all points, (r, n, 3), mm, for ``S`` of shape (q, r)."""
+        u, _ = self._full_targets(S)
+        r = S.shape[1]
+        if self.G is not None:
+            X = self.G @ u.reshape(self.m, 3 * r)
+        else:
+            X = self.D @ self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))
+        return np.moveaxis(X.reshape(self.n, 3, r), 2, 0)
+
+    def quadratic_min(self, S: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """``min_t ||K t||^2 + lam ||B^T D_c t - s||^2 + rho ||t||^2`` per column, (r,).
+
+        With ``P = predict(S)`` the normal equations give the minimum as
+        ``lam s.(s - P)`` (module docstring), so no transform is needed.
+        """
+        return self.lam * np.einsum("qr,qr->r", S, S - P)

@@ -1,0 +1,289 @@
+"""Tests of the sparse deformable model solver against analytic and independent solutions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sdm_logic import (
+    GraphError,
+    InputError,
+    ObservabilityError,
+    ParameterError,
+    SparseDeformableModel,
+)
+from sdm_logic.graph import build_graph
+from sdm_logic.solver.system import build_D, build_K
+
+METHODS = ["ldm", "l1", "l1l2"]
+
+
+def shell_points(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Points filling a thick-walled cylinder shell (LV-like), mm."""
+    r = np.sqrt(rng.uniform(1.5**2, 2.5**2, n))
+    th = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(0, 5, n)
+    return np.column_stack([r * np.cos(th), r * np.sin(th), z])
+
+
+def random_bases(rng: np.random.Generator, m: int, k: int) -> np.ndarray:
+    """Random orthonormal observation bases (m, 3, k)."""
+    return np.stack([np.linalg.qr(rng.normal(size=(3, k)))[0] for _ in range(m)])
+
+
+def affine_map(x: np.ndarray) -> np.ndarray:
+    A = np.array([[1.08, 0.12, -0.03], [-0.05, 0.93, 0.06], [0.02, -0.04, 1.1]])
+    return x @ A.T + np.array([0.4, -0.3, 0.25])
+
+
+@pytest.fixture
+def problem(rng):
+    pts = shell_points(rng, 600)
+    idx = rng.choice(len(pts), 120, replace=False)
+    return pts, idx
+
+
+# --------------------------------------------------------------------------- K and D
+
+
+def test_K_matches_eq1_by_explicit_sum(rng):
+    """||K T||^2 equals Eq. 1 summed edge by edge in raw mm coordinates."""
+    pts = shell_points(rng, 40)
+    graph = build_graph(pts, neighbors=6)
+    vh = np.column_stack([pts, np.ones(len(pts))])
+    K = build_K(vh, graph)
+    T = rng.normal(size=(4 * len(pts), 3))
+    blocks = T.reshape(len(pts), 4, 3)
+    expected = sum(
+        w**2 * np.sum((blocks[i].T @ vh[i] - blocks[j].T @ vh[i]) ** 2)
+        for (i, j), w in zip(graph.edges, graph.weights, strict=True)
+    )
+    assert np.isclose(np.sum((K @ T) ** 2), expected, rtol=1e-12)
+    D = build_D(vh)
+    assert np.allclose(D @ T, np.einsum("na,nad->nd", vh, blocks))
+
+
+def test_global_affine_is_in_null_space_of_K(rng):
+    pts = shell_points(rng, 200)
+    sdm = SparseDeformableModel(pts)
+    T = np.tile(rng.normal(size=(4, 3)), (len(pts), 1))
+    assert np.abs(sdm.K @ T).max() < 1e-12
+
+
+# --------------------------------------------------------------------------- acceptance 1
+
+
+@pytest.mark.parametrize("partial", [False, True], ids=["full", "partial"])
+def test_ldm_reproduces_global_affine(problem, rng, partial):
+    pts, idx = problem
+    sdm = SparseDeformableModel(pts, neighbors=12)
+    basis = random_bases(rng, len(idx), 2) if partial else None
+    fit = sdm.fit(idx, affine_map(pts[idx]), method="ldm", basis=basis)
+    assert np.abs(fit.positions - affine_map(pts)).max() < 1e-8
+
+
+# --------------------------------------------------------------------------- acceptance 2
+
+
+def _cvxpy_reference(pts, idx, targets, sdm, method, lam, gamma, basis, group):
+    """Solve Eq. 3/4/5 with cvxpy in raw mm homogeneous coordinates."""
+    cp = pytest.importorskip("cvxpy")
+    vh = np.column_stack([pts, np.ones(len(pts))])
+    K = build_K(vh, sdm.graph)
+    Dc = build_D(vh, idx)
+    T = cp.Variable((4 * len(pts), 3))
+    X = Dc @ T - targets  # (m, 3) residual in mm
+    B = np.broadcast_to(np.eye(3), (len(idx), 3, 3)) if basis is None else basis
+    R = cp.hstack(
+        [cp.reshape(cp.sum(cp.multiply(X, B[:, :, k]), axis=1), (len(idx), 1), order="C")
+         for k in range(B.shape[2])]
+    )
+    if method == "ldm":
+        data = cp.sum_squares(R)
+    elif method == "l1":
+        data = cp.sum(cp.norm(R, 2, axis=1)) if group else cp.sum(cp.abs(R))
+    else:
+        inner = cp.norm(R, 2, axis=1) if group else R
+        data = cp.sum(cp.huber(inner, M=gamma / 2))
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(K @ T) + lam * data))
+    prob.solve(solver=cp.CLARABEL, tol_gap_rel=1e-12, tol_gap_abs=1e-12, tol_feas=1e-12)
+    return prob.value, (vh[:, None, :] @ T.value.reshape(len(pts), 4, 3))[:, 0]
+
+
+CONVEX_CASES = [
+    (method, partial, group)
+    for method in METHODS
+    for partial in (False, True)
+    for group in ((False,) if method == "ldm" else (False, True))
+]
+
+
+@pytest.mark.parametrize(
+    "method,partial,group",
+    CONVEX_CASES,
+    ids=[f"{m}-{'partial' if p else 'full'}{'-group' if g else ''}" for m, p, g in CONVEX_CASES],
+)
+def test_matches_convex_solver(rng, method, partial, group):
+    pts = shell_points(rng, 160)
+    idx = rng.choice(len(pts), 40, replace=False)
+    targets = affine_map(pts[idx]) + rng.normal(0, 0.05, (40, 3))
+    targets[:4] += rng.normal(0, 1.5, (4, 3))
+    basis = random_bases(rng, 40, 2) if partial else None
+    sdm = SparseDeformableModel(pts, neighbors=10)
+    lam, gamma = 0.7, 0.08
+    # a tight tolerance: this test is about reaching the optimum, not about speed
+    fit = sdm.fit(
+        idx, targets, method=method, lam=lam, gamma=gamma, basis=basis, group=group, tol=1e-9
+    )
+    ref_value, ref_pos = _cvxpy_reference(pts, idx, targets, sdm, method, lam, gamma, basis, group)
+    assert fit.converged
+    assert abs(fit.energy[-1] - ref_value) <= 1e-6 * ref_value
+    assert np.abs(fit.positions - ref_pos).max() < 1e-4
+
+
+# --------------------------------------------------------------------------- acceptance 3
+
+
+@pytest.mark.parametrize("group", [False, True], ids=["elementwise", "group"])
+def test_l1l2_energy_monotone_and_fast(rng, group):
+    """Monotone energy; 1e-6 relative change reached in typically < 30 iterations."""
+    first_below = []
+    for _ in range(5):
+        pts = shell_points(rng, 800)
+        idx = rng.choice(len(pts), 160, replace=False)
+        targets = affine_map(pts[idx]) + rng.normal(0, 0.03, (160, 3))
+        targets[:16] += rng.normal(0, 1.0, (16, 3))
+        fit = SparseDeformableModel(pts).fit(idx, targets, method="l1l2", group=group)
+        E = fit.energy
+        assert np.all(np.diff(E) <= 1e-12 * E[0])
+        assert fit.converged
+        rel_change = -np.diff(E) / E[1:]
+        first_below.append(int(np.argmax(rel_change < 1e-6)) + 1)
+    assert np.median(first_below) < 30, first_below
+
+
+# --------------------------------------------------------------------------- acceptance 4
+
+
+def test_l1l2_rejects_gross_outliers(rng):
+    pts = shell_points(rng, 1500)
+    sdm = SparseDeformableModel(pts)
+    idx = rng.choice(len(pts), 300, replace=False)
+    truth = affine_map(pts)
+    targets = truth[idx] + rng.normal(0, 0.02, (300, 3))
+    outl = rng.choice(300, 30, replace=False)
+    spacing = sdm.graph.median_distance
+    direction = rng.normal(size=(30, 3))
+    targets[outl] += 5 * spacing * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    held_out = np.setdiff1d(np.arange(len(pts)), idx)
+    err = {}
+    fits = {}
+    for method in ("ldm", "l1l2"):
+        fits[method] = sdm.fit(idx, targets, method=method)
+        err[method] = np.linalg.norm(fits[method].positions - truth, axis=1)[held_out].mean()
+    assert err["l1l2"] < 0.5 * err["ldm"]
+    mag = np.linalg.norm(fits["l1l2"].outliers, axis=1)
+    is_out = np.zeros(300, bool)
+    is_out[outl] = True
+    assert mag[is_out].sum() > 0.9 * mag.sum()
+    assert np.all(mag[is_out] > 0)
+
+
+# --------------------------------------------------------------------------- null space / ridge
+
+
+def test_ridge_has_no_effect_on_positions(problem, rng):
+    pts, idx = problem
+    targets = affine_map(pts[idx]) + rng.normal(0, 0.05, (len(idx), 3))
+    a = SparseDeformableModel(pts, ridge=1e-11).fit(idx, targets, method="l1l2", tol=1e-12)
+    b = SparseDeformableModel(pts, ridge=1e-9).fit(idx, targets, method="l1l2", tol=1e-12)
+    assert np.abs(a.positions - b.positions).max() < 1e-6
+
+
+def test_frames_share_one_factorization(problem, rng):
+    pts, idx = problem
+    frames = np.stack([affine_map(pts[idx]) * s for s in (1.0, 1.05, 0.95)])
+    frames += rng.normal(0, 0.03, frames.shape)
+    sdm = SparseDeformableModel(pts)
+    both = sdm.fit(idx, frames, method="l1l2")
+    assert both.positions.shape == (3, len(pts), 3)
+    for f in range(3):
+        one = sdm.fit(idx, frames[f], method="l1l2", tol=1e-6)
+        assert np.abs(one.positions - both.positions[f]).max() < 1e-4
+
+
+def test_dense_and_solve_paths_agree(problem, rng):
+    pts, idx = problem
+    sdm = SparseDeformableModel(pts)
+    targets = affine_map(pts[idx]) + rng.normal(0, 0.05, (len(idx), 3))
+    fits = [
+        sdm.fit(idx, targets, method="l1", system=sdm.system(idx, dense=d)) for d in (True, False)
+    ]
+    assert np.abs(fits[0].positions - fits[1].positions).max() < 1e-9
+
+
+def test_one_observed_direction_per_point(rng):
+    """Tag-line points: one direction each (padding column zero)."""
+    pts = shell_points(rng, 500)
+    idx = rng.choice(len(pts), 200, replace=False)
+    basis = random_bases(rng, 200, 2)
+    basis[::2, :, 1] = 0.0
+    fit = SparseDeformableModel(pts).fit(idx, affine_map(pts[idx]), method="ldm", basis=basis)
+    assert np.abs(fit.positions - affine_map(pts)).max() < 1e-7
+    assert np.all(fit.outliers[::2, 1] == 0)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize(
+    "kwargs,error,match",
+    [
+        ({"lam": 0.0}, ParameterError, "lam"),
+        ({"lam": -1.0}, ParameterError, "lam"),
+        ({"gamma": -0.1}, ParameterError, "gamma"),
+        ({"method": "l3"}, ParameterError, "method"),
+        ({"basis": np.ones((120, 3, 2))}, InputError, "orthonormal"),
+        ({"basis": np.ones((5, 3, 2))}, InputError, "basis"),
+    ],
+)
+def test_bad_parameters(problem, kwargs, error, match):
+    pts, idx = problem
+    with pytest.raises(error, match=match):
+        SparseDeformableModel(pts).fit(idx, pts[idx], **kwargs)
+
+
+def test_bad_inputs(problem):
+    pts, idx = problem
+    sdm = SparseDeformableModel(pts)
+    bad = pts[idx].copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(InputError, match="targets"):
+        sdm.fit(idx, bad)
+    with pytest.raises(InputError, match="targets"):
+        sdm.fit(idx, pts[idx][:, :2])
+    with pytest.raises(InputError, match="out of range"):
+        sdm.fit(np.r_[idx[:-1], len(pts)], pts[idx])
+    with pytest.raises(InputError, match="repeated"):
+        sdm.fit(np.r_[idx[:-1], idx[0]], pts[idx])
+    nan_pts = pts.copy()
+    nan_pts[0] = np.inf
+    with pytest.raises(InputError, match="NaN or inf"):
+        SparseDeformableModel(nan_pts)
+
+
+def test_coplanar_controls_are_unobservable(problem):
+    pts, _ = problem
+    idx = np.flatnonzero(np.abs(pts[:, 2] - 2.5) < 1e9)[:3]  # three points: never enough
+    with pytest.raises(ObservabilityError, match="affinely independent"):
+        SparseDeformableModel(pts).fit(idx, pts[idx])
+    flat = pts.copy()
+    flat[:10, 2] = 0.0
+    with pytest.raises(ObservabilityError):
+        SparseDeformableModel(flat).fit(np.arange(10), flat[:10])
+
+
+def test_disconnected_graph():
+    a = np.random.default_rng(1).uniform(0, 1, (50, 3))
+    with pytest.raises(GraphError, match="disconnected"):
+        SparseDeformableModel(np.vstack([a, a + 100.0]), neighbors=5)
