@@ -201,7 +201,9 @@ class SparseDeformableModel:
         if method not in METHODS:
             raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
         if system is None:
-            system = self.system(control_idx, lam=lam, basis=basis)
+            n_rhs = 1 if np.ndim(targets) == 2 else len(targets)
+            dense = None if basis is not None else _dense_pays(method, n_rhs, len(control_idx))
+            system = self.system(control_idx, lam=lam, basis=basis, dense=dense)
         elif not np.array_equal(system.control_idx, control_idx):
             raise InputError("system was factorized for another control_idx; pass the same one")
         Y, single = self._observed_displacements(system, system.control_idx, targets)
@@ -299,6 +301,17 @@ class SparseDeformableModel:
         if np.any(~used.any(axis=1)):
             raise InputError("basis: every control point needs at least one observed direction")
         return B
+
+
+def _dense_pays(method: str, n_rhs: int, m: int) -> bool | None:
+    """Whether forming the dense responses (``m`` solve columns) beats solving per iteration.
+
+    Iterating with solves costs ``3 n_rhs`` columns per iteration; typical
+    iteration counts are 1 (ldm), 30 (l1l2) and 150 (l1).  ``None`` leaves the
+    decision to the memory budget.
+    """
+    iterations = {"ldm": 1, "l1l2": 30, "l1": 150}.get(method, 30)
+    return None if 3 * n_rhs * iterations >= m else False
 
 
 def _group_starts(obs_point: np.ndarray) -> np.ndarray:

@@ -263,6 +263,13 @@ class NormalSystem:
             X = self.D @ self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))
         return np.moveaxis(X.reshape(self.n, 3, r), 2, 0)
 
+    def transforms(self, S: np.ndarray) -> np.ndarray:
+        """Displacement transforms ``T - T_id`` in normalised coordinates, (r, 4n, 3)."""
+        u, _ = self._full_targets(S)
+        r = S.shape[1]
+        t = self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))
+        return np.moveaxis(t.reshape(4 * self.n, 3, r), 2, 0)
+
     def quadratic_min(self, S: np.ndarray, P: np.ndarray) -> np.ndarray:
         """``min_t ||K t||^2 + lam ||B^T D_c t - s||^2 + rho ||t||^2`` per column, (r,).
 
