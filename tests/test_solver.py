@@ -287,3 +287,24 @@ def test_disconnected_graph():
     a = np.random.default_rng(1).uniform(0, 1, (50, 3))
     with pytest.raises(GraphError, match="disconnected"):
         SparseDeformableModel(np.vstack([a, a + 100.0]), neighbors=5)
+
+
+# --------------------------------------------------------------------------- missing data
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_missing_observations_equal_dropping_them(rng, method):
+    """A target marked invalid has no influence: same answer as without that point."""
+    pts = shell_points(rng, 500)
+    idx = rng.choice(len(pts), 100, replace=False)
+    targets = affine_map(pts[idx]) + rng.normal(0, 0.03, (100, 3))
+    targets[:5] += 1.0
+    valid = np.ones(100, bool)
+    valid[10:20] = False
+    targets[10:20] = np.nan
+    sdm = SparseDeformableModel(pts)
+    a = sdm.fit(idx, targets, method=method, valid=valid, tol=1e-10)
+    b = sdm.fit(idx[valid], targets[valid], method=method, tol=1e-10)
+    # the same position tolerance as against the convex solver (acceptance 2)
+    assert np.abs(a.positions - b.positions).max() < 1e-4
+    assert np.isclose(a.energy[-1], b.energy[-1], rtol=1e-6)

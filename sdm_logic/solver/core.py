@@ -155,6 +155,7 @@ class SparseDeformableModel:
         gamma: float | None = None,
         basis: np.ndarray | None = None,
         group: bool = False,
+        valid: np.ndarray | None = None,
         tol: float = 1e-6,
         max_iter: int | None = None,
         system: NormalSystem | None = None,
@@ -182,6 +183,11 @@ class SparseDeformableModel:
         group : bool, default False
             Treat each control point's error vector as one group (block soft
             thresholding): an outlier point is rejected as a whole.
+        valid : ndarray of shape (m,) or (F, m), bool, optional
+            False marks a missing observation (a track lost in that frame): it
+            gets no data term and its target is ignored (it may be NaN).  The
+            factorization is shared all the same; missing entries make LDM
+            iterative (the model fills them in).
         tol : float, default 1e-6
             Relative tolerance of the iterations.
         max_iter : int, optional
@@ -206,21 +212,44 @@ class SparseDeformableModel:
             system = self.system(control_idx, lam=lam, basis=basis, dense=dense)
         elif not np.array_equal(system.control_idx, control_idx):
             raise InputError("system was factorized for another control_idx; pass the same one")
-        Y, single = self._observed_displacements(system, system.control_idx, targets)
+        weight = self._observation_weights(system, valid, targets)
+        Y, single = self._observed_displacements(system, system.control_idx, targets, weight)
         tol = _check_positive(tol, "tol")
         groups = _group_starts(system.obs_point) if group else None
-        if method == "ldm":
-            sol, g = solve_ldm(system, Y), np.nan
+        iters = max_iter or (5000 if method == "l1" else 500)
+        g = np.nan
+        if method == "ldm" and np.all(weight > 0):
+            sol = solve_ldm(system, Y)
+        elif method == "ldm":
+            tau = np.where(weight > 0, np.inf, 0.0)
+            sol = solve_l1l2(system, Y, tau, groups, tol=tol, max_iter=iters)
         elif method == "l1l2":
             g = self.default_gamma() if gamma is None else _check_gamma(gamma)
-            sol = solve_l1l2(system, Y, g, groups, tol=tol, max_iter=max_iter or 500)
+            sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters)
         else:
-            sol, g = solve_l1(system, Y, groups, tol=tol, max_iter=max_iter or 5000), np.nan
+            sol = solve_l1(system, Y, weight, groups, tol=tol, max_iter=iters)
         return self._package(system, sol, Y, single, method, g)
 
     # -- helpers ---------------------------------------------------------------
+    @staticmethod
+    def _observation_weights(
+        system: NormalSystem, valid: np.ndarray | None, targets: np.ndarray
+    ) -> np.ndarray:
+        """1 for observed, 0 for missing entries, (q, F)."""
+        n_frames = 1 if np.ndim(targets) == 2 else len(targets)
+        if valid is None:
+            return np.ones((system.q, n_frames))
+        v = np.asarray(valid)
+        if v.dtype != bool or v.shape not in ((system.m,), (n_frames, system.m)):
+            raise InputError(
+                f"valid must be a boolean array of shape (m,) or (F, m) = "
+                f"({n_frames}, {system.m}), got {v.dtype} {v.shape}"
+            )
+        v = np.broadcast_to(v, (n_frames, system.m))
+        return v[:, system.obs_point].T.astype(float)
+
     def _observed_displacements(
-        self, system: NormalSystem, idx: np.ndarray, targets: np.ndarray
+        self, system: NormalSystem, idx: np.ndarray, targets: np.ndarray, weight: np.ndarray
     ) -> tuple[np.ndarray, bool]:
         tgt = np.asarray(targets, dtype=float)
         single = tgt.ndim == 2
@@ -231,10 +260,13 @@ class SparseDeformableModel:
                 f"targets must be (m, 3) or (F, m, 3) with m = {len(idx)} control points, "
                 f"got shape {np.shape(targets)}"
             )
-        if not np.all(np.isfinite(tgt)):
-            raise InputError("targets contain NaN or inf; drop those control points")
         disp = tgt - self.points[idx]  # (F, m, 3)
         Y = np.einsum("fqd,qd->qf", disp[:, system.obs_point], system.directions)
+        Y[weight == 0] = 0.0
+        if not np.all(np.isfinite(Y)):
+            raise InputError(
+                "targets contain NaN or inf; mark those observations with `valid` or drop them"
+            )
         return np.ascontiguousarray(Y), single
 
     def _package(

@@ -48,23 +48,27 @@ class Solution:
     converged: bool
 
 
-def shrink(r: np.ndarray, tau: float, groups: np.ndarray | None) -> np.ndarray:
+def shrink(r: np.ndarray, tau: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
     """Soft thresholding (Eq. 8) or, with ``groups``, block soft thresholding.
 
     Parameters
     ----------
     r : ndarray of shape (q, r)
         Residuals.
-    tau : float
-        Threshold (``gamma / 2`` for Eq. 7).
+    tau : ndarray broadcastable to (q, r)
+        Thresholds (``gamma / 2`` for Eq. 7; 0 for a missing observation,
+        whose residual the error term then absorbs whole; inf for no error).
+        With ``groups`` the threshold of a group is that of its first row.
     groups : ndarray of shape (g,) or None
         Start row of every group (control point) of consecutive rows; the rows
         of a group shrink together by their Euclidean norm.
     """
+    tau = np.broadcast_to(tau, r.shape)
     if groups is None:
         return np.sign(r) * np.maximum(np.abs(r) - tau, 0.0)
     norms = _group_norms(r, groups)
-    scale = np.maximum(1.0 - tau / np.maximum(norms, 1e-300), 0.0)
+    with np.errstate(invalid="ignore"):
+        scale = np.maximum(1.0 - tau[groups] / np.maximum(norms, 1e-300), 0.0)
     return r * np.repeat(scale, np.diff(np.append(groups, len(r))), axis=0)
 
 
@@ -73,15 +77,18 @@ def _group_norms(r: np.ndarray, groups: np.ndarray) -> np.ndarray:
     return np.sqrt(np.add.reduceat(r**2, groups, axis=0))
 
 
-def _column_l1(r: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
-    """L1 norm (or group L2,1 norm) of every column of ``r``, (r,)."""
+def _penalty(e: np.ndarray, weight: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
+    """Weighted L1 (or group L2,1) norm of every column, (r,); zero entries cost nothing."""
+    weight = np.broadcast_to(weight, e.shape)
     if groups is None:
-        return np.abs(r).sum(axis=0)
-    return _group_norms(r, groups).sum(axis=0)
+        mag, w = np.abs(e), weight
+    else:
+        mag, w = _group_norms(e, groups), weight[groups]
+    return np.where(mag > 0, w * mag, 0.0).sum(axis=0)
 
 
 def solve_ldm(system: NormalSystem, Y: np.ndarray) -> Solution:
-    """Laplacian deformable model, Eq. 3: one least-squares solve."""
+    """Laplacian deformable model, Eq. 3, all observations present: one least-squares solve."""
     P = system.predict(Y)
     energy = system.quadratic_min(Y, P).sum()
     return Solution(Y, P, np.zeros_like(Y), np.array([energy]), True)
@@ -90,7 +97,7 @@ def solve_ldm(system: NormalSystem, Y: np.ndarray) -> Solution:
 def solve_l1l2(
     system: NormalSystem,
     Y: np.ndarray,
-    gamma: float,
+    tau: np.ndarray,
     groups: np.ndarray | None,
     *,
     tol: float,
@@ -99,23 +106,28 @@ def solve_l1l2(
     """L2 + sparse outlier model, Eq. 5, by the alternating scheme of Eq. 6-8.
 
     Alternates the least-squares step (Eq. 6) with the soft threshold of the
-    residual at ``gamma / 2`` (Eq. 7-8).  Each pair of steps cannot increase the
-    objective ``||K T||^2 + lam (||D_c T - V' - e||^2 + gamma ||e||_1)``.  The
-    scheme is proximal gradient descent on ``e`` and converges linearly, so the
-    iteration stops when the decrease still to come, extrapolated from the
-    last two decreases, falls below ``tol`` relative to the objective in every
-    column (see :func:`_remaining`).
+    residual at ``tau = gamma / 2`` (Eq. 7-8).  Each pair of steps cannot
+    increase the objective ``||K T||^2 + lam (||D_c T - V' - e||^2 + gamma
+    ||e||_1)``.  The scheme is proximal gradient descent on ``e`` and converges
+    linearly, so the iteration stops when the decrease still to come,
+    extrapolated from the last two decreases, falls below ``tol`` relative to
+    the objective in every column (see :func:`_remaining`).
+
+    ``tau`` may vary per entry: 0 marks missing observations (no data term),
+    ``inf`` entries carry no error term (plain least squares, used for LDM
+    with missing observations).
     """
     lam = system.lam
+    gamma = np.where(np.isfinite(tau), 2 * tau, 0.0)
     e = np.zeros_like(Y)
     energies, prev, prev_drop = [], None, None
     converged = False
     for _ in range(max_iter):
         S = Y + e
         P = system.predict(S)
-        cols = system.quadratic_min(S, P) + lam * gamma * _column_l1(e, groups)
+        cols = system.quadratic_min(S, P) + lam * _penalty(e, gamma, groups)
         energies.append(cols.sum())
-        e = shrink(P - Y, gamma / 2, groups)
+        e = shrink(P - Y, tau, groups)
         if prev is not None:
             drop = prev - cols
             if np.all(_remaining(drop, prev_drop) <= tol * np.abs(cols)):
@@ -123,7 +135,7 @@ def solve_l1l2(
                 break
             prev_drop = drop
         prev = cols
-    return Solution(S, P, shrink(P - Y, gamma / 2, groups), np.array(energies), converged)
+    return Solution(S, P, e, np.array(energies), converged)
 
 
 def _remaining(drop: np.ndarray, prev_drop: np.ndarray | None) -> np.ndarray:
@@ -144,6 +156,7 @@ def _remaining(drop: np.ndarray, prev_drop: np.ndarray | None) -> np.ndarray:
 def solve_l1(
     system: NormalSystem,
     Y: np.ndarray,
+    weight: np.ndarray,
     groups: np.ndarray | None,
     *,
     tol: float,
@@ -160,6 +173,8 @@ def solve_l1(
     ``||P - Y - z||`` and the dual residual ``||z - z_prev||`` both fall below
     ``tol / 100`` relative to the size of the observations: measured against a
     conic solver, this leaves a relative objective error of about ``tol / 25``.
+    ``weight`` (broadcastable to ``Y``) is 1 for observed and 0 for missing
+    entries, which then carry no data term.
     """
     lam = system.lam
     z = np.zeros_like(Y)
@@ -171,10 +186,10 @@ def solve_l1(
         S = Y + z - u
         P = system.predict(S)
         obj = system.quadratic_min(S, P) - lam * np.sum((P - S) ** 2, axis=0)
-        energies.append(float((obj + lam * _column_l1(P - Y, groups)).sum()))
+        energies.append(float((obj + lam * _penalty(P - Y, weight, groups)).sum()))
         Pr = relax * P + (1.0 - relax) * (Y + z)
         z_prev = z
-        z = shrink(Pr - Y + u, 0.5, groups)
+        z = shrink(Pr - Y + u, 0.5 * weight, groups)
         u = u + Pr - Y - z
         r_pri = np.linalg.norm(P - Y - z, axis=0)
         r_dual = np.linalg.norm(z - z_prev, axis=0)
