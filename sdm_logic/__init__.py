@@ -16,8 +16,10 @@ from .errors import (
     TrackingError,
 )
 from .imageio import CinePlane, CineStudy, PlaneGeometry
+from .phantom import LVMotion, Phantom, PhantomParameters, simulate, write_phantom
 from .solver import Fit, SparseDeformableModel
 from .strain import Strain, StrainCurves, aha_segments, deformation_gradients, green_lagrange
+from .tagging import ControlTracks, estimate_tag_wavevectors, phase_maps, track_plane, track_study
 from .vtkio import atomic_output_dir, frame_grid, write_series
 
 __version__ = "0.1.0"
@@ -34,6 +36,11 @@ __all__ = [
     "CinePlane",
     "CineStudy",
     "PlaneGeometry",
+    "PhantomParameters",
+    "Phantom",
+    "LVMotion",
+    "simulate",
+    "write_phantom",
     "SparseDeformableModel",
     "Fit",
     "Strain",
@@ -44,4 +51,9 @@ __all__ = [
     "atomic_output_dir",
     "frame_grid",
     "write_series",
+    "ControlTracks",
+    "track_plane",
+    "track_study",
+    "phase_maps",
+    "estimate_tag_wavevectors",
 ]

@@ -16,6 +16,7 @@ __all__ = [
     "ParameterError",
     "TrackingError",
     "OutputError",
+    "CancelledError",
 ]
 
 
@@ -49,3 +50,7 @@ class TrackingError(SDMError):
 
 class OutputError(SDMError):
     """The output location cannot be written (exists and is not empty, not writable)."""
+
+
+class CancelledError(SDMError):
+    """The user cancelled a running analysis through its progress callback."""

@@ -32,6 +32,7 @@ __all__ = [
     "read_labels",
     "write_stack",
     "write_labels",
+    "load_study",
 ]
 
 MYOCARDIUM = 2
@@ -249,7 +250,7 @@ def _read_dicom_series(folder: Path) -> sitk.Image:
         [[sitk.GetArrayFromImage(sitk.ReadImage(str(e[0])))[0] for e in g] for g in by_slice],
         axis=1,
     )
-    img = sitk.GetImageFromArray(arr.astype(np.float32))
+    img = sitk.GetImageFromArray(arr.astype(np.float32), isVector=False)
     lowest = by_slice[0][0]
     dz = (slices[1] - slices[0]) if len(slices) > 1 else first.GetSpacing()[2]
     triggers = [e[2] for e in by_slice[0]]
@@ -382,7 +383,7 @@ def write_stack(path: str | Path, planes: list[CinePlane], frame_times: np.ndarr
         Frame times, s; their spacing is stored as the 4th spacing.
     """
     arr = np.stack([p.images for p in planes], axis=1)  # (t, slice, y, x)
-    img = sitk.GetImageFromArray(arr)
+    img = sitk.GetImageFromArray(arr, isVector=False)  # 4D arrays default to vector images
     g, dz = planes[0].geometry, _slice_spacing(planes)
     dt = float(np.median(np.diff(frame_times))) if len(frame_times) > 1 else 1.0
     direction = np.eye(4)
@@ -402,3 +403,54 @@ def write_labels(path: str | Path, planes: list[CinePlane]) -> None:
     img.SetSpacing(tuple(g.spacing) + (dz,))
     img.SetDirection(tuple(g.direction.ravel()))
     sitk.WriteImage(img, str(path), useCompression=True)
+
+
+def load_study(
+    sa: str | Path,
+    labels: str | Path,
+    *,
+    la: tuple[str | Path, ...] = (),
+    la_labels: tuple[str | Path, ...] = (),
+    rv_insertion: np.ndarray | None = None,
+    name: str | None = None,
+) -> CineStudy:
+    """Read a cine study from files: an SA stack, optional LA planes, and ED label maps.
+
+    Parameters
+    ----------
+    sa : path
+        Short-axis stack, 4D (x, y, slice, time): NIfTI, NRRD, MHA or a DICOM folder.
+    labels : path
+        ED label map on the SA grid (3D).
+    la, la_labels : sequences of paths
+        Long-axis planes (4D, one slice each) and their ED label maps, same order.
+    rv_insertion : ndarray of shape (3,), optional
+        Anterior RV insertion point, mm LPS.
+    name : str, optional
+        Study name (default: the SA file name).
+
+    Raises
+    ------
+    InputError, GeometryError
+        Naming the file and the problem.
+    """
+    if len(la) != len(la_labels):
+        raise InputError(
+            f"{len(la)} long-axis images but {len(la_labels)} long-axis label maps; "
+            "give one label map per long-axis plane, in the same order"
+        )
+    planes, frame_times = read_stack(sa, kind="SA")
+    read_labels(labels, planes)
+    for k, (img, lab) in enumerate(zip(la, la_labels, strict=True), start=1):
+        la_planes, la_times = read_stack(img, kind="LA", name=f"LA{k}")
+        if len(la_times) != len(frame_times):
+            raise InputError(
+                f"{img}: {len(la_times)} frames but the SA stack {sa} has {len(frame_times)}"
+            )
+        read_labels(lab, la_planes)
+        planes.extend(la_planes)
+    if rv_insertion is not None:
+        rv_insertion = np.asarray(rv_insertion, float).reshape(3)
+    return CineStudy(
+        planes, frame_times, rv_insertion=rv_insertion, name=name or Path(sa).name.split(".")[0]
+    )

@@ -1,0 +1,235 @@
+"""Imaging planes, SPAMM tag patterns and tagged-MRI image formation.
+
+Signal model per material sample (normalised so untagged myocardium = 1):
+1-1 SPAMM with 90 degrees per direction, applied in two orthogonal in-plane
+directions at ED, gives the longitudinal magnetisation
+``g = (1 - cos phi_1)/2 * (1 - cos phi_2)/2`` (dark tag lines at
+``phi = 0 mod 2 pi``).  It recovers as ``1 - (1 - g) exp(-t / tag_fading)``
+(effective T1 including readout saturation).  Myocardium carries ``g`` of its
+ED material point (``X = phi_t^{-1}(x)``); the blood pool sees ``g`` at the
+pixel with an extra washout factor ``exp(-t / blood_washout)`` (inflow of
+untagged blood); static chest-wall tissue beyond ``chest_gap`` outside the ED
+epicardium and the dark lung/pericardial gap are Eulerian and keep their tags.
+Each pixel averages ``supersampling^2`` in-plane samples times
+``slice_samples`` samples through a rectangular slice profile (partial volume),
+then a Gaussian point-spread blur of ``psf_sigma`` pixels and Rician noise
+(``sigma = myocardium_signal / snr`` per channel) are applied.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from ..imageio import BLOOD_POOL, MYOCARDIUM, CinePlane, PlaneGeometry
+from .motion import LVMotion
+from .parameters import PhantomParameters
+
+__all__ = ["TagPattern", "plane_geometries", "tag_pattern", "render_planes", "ed_labels"]
+
+DYNAMIC_MARGIN = 0.02
+"""Band (mm) beyond the largest outward wall motion that is recomputed every frame."""
+
+
+@dataclass(frozen=True)
+class TagPattern:
+    """Two orthogonal SPAMM tag directions of one imaging plane.
+
+    Attributes
+    ----------
+    directions : ndarray of shape (2, 3)
+        Unit tag-plane normals (in-plane at ED).
+    origin : ndarray of shape (3,)
+        A point on a dark tag line of both directions (phase 0), mm LPS.
+    spacing : float
+        Tag period, mm.
+    """
+
+    directions: np.ndarray
+    origin: np.ndarray
+    spacing: float
+
+    def phase(self, X: np.ndarray) -> np.ndarray:
+        """Unwrapped tag phases ``(..., 2)`` (rad) carried by ED material points ``X (..., 3)``."""
+        return (2 * np.pi / self.spacing) * (
+            (np.asarray(X, float) - self.origin) @ self.directions.T
+        )
+
+    def magnetisation(self, X: np.ndarray) -> np.ndarray:
+        """Tagged longitudinal magnetisation ``g`` in [0, 1] at ED points, shape (...)."""
+        ph = self.phase(X)
+        return 0.25 * (1 - np.cos(ph[..., 0])) * (1 - np.cos(ph[..., 1]))
+
+
+def plane_geometries(
+    params: PhantomParameters, motion: LVMotion
+) -> list[tuple[PlaneGeometry, str, str]]:
+    """SA planes (base to apex, normal toward the apex) then the two LA planes.
+
+    Returns
+    -------
+    planes : list of (PlaneGeometry, kind, name)
+        ``SA0..SA{n-1}``, ``LA1`` (4-chamber: long axis and septum) and ``LA2``
+        (rotated ``la_angle_deg`` about the long axis).
+    """
+    p, m = params, motion
+    rows, cols = p.image_size
+    sp = p.pixel_spacing
+    ex, ey, ez = m.rotation.T
+    out = []
+    n = -ez
+    post = np.array([0.0, 1.0, 0.0])
+    j = post - (post @ n) * n
+    j /= np.linalg.norm(j)
+    i = np.cross(j, n)
+    direction = np.column_stack([i, j, n])
+    for k in range(p.n_sa):
+        z = m.z_base - p.sa_base_offset - k * p.sa_spacing
+        center = m.origin + z * ez
+        origin = center - 0.5 * sp * ((cols - 1) * i + (rows - 1) * j)
+        geo = PlaneGeometry(origin, direction, (sp, sp), p.sa_thickness)
+        out.append((geo, "SA", f"SA{k}"))
+    septum = np.deg2rad(-60.0)  # septal centre: 60 deg from the insertion, away from the free wall
+    for name, ang in (("LA1", septum), ("LA2", septum + np.deg2rad(p.la_angle_deg))):
+        i = np.cos(ang) * ex + np.sin(ang) * ey
+        j = -ez
+        direction = np.column_stack([i, j, np.cross(i, j)])
+        origin = np.asarray(p.heart_center, float) - 0.5 * sp * ((cols - 1) * i + (rows - 1) * j)
+        out.append((PlaneGeometry(origin, direction, (sp, sp), p.la_thickness), "LA", name))
+    return out
+
+
+def tag_pattern(params: PhantomParameters, geometry: PlaneGeometry) -> TagPattern:
+    """Tag directions of a plane: its image axes rotated by ``tag_angle_deg``."""
+    a = np.deg2rad(params.tag_angle_deg)
+    i, j = geometry.basis.T
+    dirs = np.stack([np.cos(a) * i + np.sin(a) * j, -np.sin(a) * i + np.cos(a) * j])
+    return TagPattern(dirs, np.asarray(params.heart_center, float), params.tag_spacing)
+
+
+def _pixel_centres(geometry: PlaneGeometry, shape: tuple[int, int]) -> np.ndarray:
+    rows, cols = shape
+    jj, ii = np.mgrid[0:rows, 0:cols]
+    return geometry.index_to_physical(np.stack([ii, jj], axis=-1).astype(float))
+
+
+def ed_labels(motion: LVMotion, geometry: PlaneGeometry, shape: tuple[int, int]) -> np.ndarray:
+    """ED label map ``(rows, cols)``: a pixel is labelled by its centre on the slice centre."""
+    c = _pixel_centres(geometry, shape)
+    lab = np.zeros(shape, np.int16)
+    lab[motion.inside_cavity(c)] = BLOOD_POOL
+    lab[motion.inside_myocardium(c)] = MYOCARDIUM
+    return lab
+
+
+def _samples(params: PhantomParameters, geometry: PlaneGeometry) -> np.ndarray:
+    """Sample points ``(rows*cols, S, 3)`` of every pixel (in-plane x through-slice)."""
+    ss, ns = params.supersampling, params.slice_samples
+    off = (np.arange(ss) + 0.5) / ss - 0.5
+    oi, oj = np.meshgrid(off, off, indexing="ij")
+    inplane = (np.stack([oi.ravel(), oj.ravel()], -1) * geometry.spacing) @ geometry.basis.T
+    through = ((np.arange(ns) + 0.5) / ns - 0.5) * geometry.thickness
+    offsets = (inplane[:, None, :] + through[None, :, None] * geometry.normal).reshape(-1, 3)
+    centres = _pixel_centres(geometry, params.image_size).reshape(-1, 1, 3)
+    return centres + offsets
+
+
+def _envelope_distance(motion: LVMotion, X: np.ndarray) -> np.ndarray:
+    """Approximate signed distance (mm) outside the ED heart (epicardium and base plane)."""
+    q = motion.to_local(X)
+    u, cm = motion._prolate(q[..., 0], q[..., 1], q[..., 2])
+    lam, lam_epi = np.arccosh(u), np.arccosh(motion.u_epi)
+    h = motion.d * np.sqrt(u * u - cm * cm)  # metric factor of lam
+    return np.maximum((lam - lam_epi) * h, q[..., 2] - motion.z_base)
+
+
+def _dynamic_signal(
+    params: PhantomParameters,
+    motion: LVMotion,
+    tags_local: TagPattern,
+    q: np.ndarray,
+    g_x: np.ndarray,
+    chest: np.ndarray,
+    frame: int,
+) -> np.ndarray:
+    """Noise-free signal of dynamic samples (local coordinates ``q (N, 3)``) at ``frame``."""
+    p, m = params, motion
+    t = m.frame_times[frame]
+    st = m._states[frame]
+    fade = np.exp(-t / p.tag_fading)
+    q_ref, U, ue = m._inverse_local(q, st)
+    u_ref, _ = m._prolate(q_ref[:, 0], q_ref[:, 1], q_ref[:, 2])
+    myo = (U >= ue) & (u_ref <= m.u_epi) & (q_ref[:, 2] <= m.z_base)
+    cmb = -m.z_base / (m.d * m.u_endo)
+    z_top = m.z_apex + st.c * (-m.d * ue * cmb - st.z_pole)
+    cavity = (U < ue) & (q[:, 2] <= z_top)
+    g_myo = tags_local.magnetisation(q_ref[myo])
+    rho = np.where(chest, p.chest_signal, p.lung_signal)
+    sig = rho * (1 - (1 - g_x) * fade)
+    sig[cavity] = p.blood_signal * (1 - (1 - g_x[cavity]) * fade * np.exp(-t / p.blood_washout))
+    sig[myo] = p.myocardium_signal * (1 - (1 - g_myo) * fade)
+    return sig
+
+
+def _bulge(motion: LVMotion) -> float:
+    """Largest distance (mm) the wall moves outside the ED heart over the cycle."""
+    X = motion.epi_surface.points
+    out = [_envelope_distance(motion, motion.forward(X, f)) for f in range(len(motion.frame_times))]
+    return max(0.0, float(np.max(out)))
+
+
+def render_planes(
+    params: PhantomParameters,
+    motion: LVMotion,
+    planes: list[tuple[PlaneGeometry, str, str]],
+    tags: list[TagPattern],
+    rng: np.random.Generator,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[CinePlane]:
+    """Simulate the tagged cine images of every plane (module docstring).
+
+    Returns
+    -------
+    planes : list of CinePlane
+        Images ``(F, rows, cols)`` float32 with ED labels.
+    """
+    p = params
+    rows, cols = p.image_size
+    n_frames = len(motion.frame_times)
+    fades = np.exp(-motion.frame_times / p.tag_fading)
+    total, done = len(planes) * n_frames, 0
+    reach = _bulge(motion) + DYNAMIC_MARGIN
+    out = []
+    for (geo, kind, name), tag in zip(planes, tags, strict=True):
+        X = _samples(p, geo)
+        S = X.shape[1]
+        dist = _envelope_distance(motion, X)
+        dynamic = dist <= reach
+        rho = np.where(dist > p.chest_gap, p.chest_signal, p.lung_signal)
+        static_w = np.where(dynamic, 0.0, rho / S)
+        g_all = tag.magnetisation(X)
+        A = static_w.sum(1)
+        B = (static_w * (1 - g_all)).sum(1)
+        pix = np.nonzero(dynamic)[0]
+        qd, gd, chest = motion.to_local(X[dynamic]), g_all[dynamic], dist[dynamic] > p.chest_gap
+        local_tag = TagPattern(
+            tag.directions @ motion.rotation, motion.to_local(tag.origin), tag.spacing
+        )
+        images = np.empty((n_frames, rows, cols), np.float32)
+        sigma = p.myocardium_signal / p.snr
+        for f in range(n_frames):
+            dyn = _dynamic_signal(p, motion, local_tag, qd, gd, chest, f)
+            img = A - fades[f] * B + np.bincount(pix, weights=dyn, minlength=rows * cols) / S
+            img = img.reshape(rows, cols)
+            if p.psf_sigma > 0:
+                img = gaussian_filter(img, p.psf_sigma, mode="nearest")
+            noise = rng.normal(0.0, sigma, (2, rows, cols))
+            images[f] = np.hypot(img + noise[0], noise[1])
+            done += 1
+            if progress is not None:
+                progress(done, total)
+        out.append(CinePlane(images, geo, ed_labels(motion, geo, (rows, cols)), kind, name))
+    return out

@@ -1,0 +1,163 @@
+"""Writing a phantom to disk (NIfTI stacks, labels, ground truth) and its preview figure."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OutputError
+from ..imageio import write_labels, write_stack
+from .simulate import Phantom
+
+__all__ = ["write_phantom", "preview_figure", "prepare_output_dir"]
+
+
+def prepare_output_dir(out_dir: str | Path, *, overwrite: bool = False) -> Path:
+    """Create ``out_dir`` if needed; :class:`OutputError` if it is a file or not empty."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: exists and is not a folder; choose another --out")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
+        raise OutputError(f"{out_dir}: folder is not empty; choose an empty or new folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create the folder ({exc.strerror})") from None
+    return out_dir
+
+
+def write_phantom(
+    phantom: Phantom, out_dir: str | Path, *, overwrite: bool = False
+) -> dict[str, Path]:
+    """Write the study as a user would bring it, plus the ground truth.
+
+    Files: ``sa.nii.gz`` (4D x, y, slice, time; slices base to apex),
+    ``la1.nii.gz``, ``la2.nii.gz`` (one slice each), ``sa_labels.nii.gz``,
+    ``la1_labels.nii.gz``, ``la2_labels.nii.gz`` (ED, 2 = myocardium,
+    3 = blood pool), ``ground_truth.npz`` (:meth:`Phantom.ground_truth`) and
+    ``phantom.json`` (parameters, seed, geometry summary).
+
+    Parameters
+    ----------
+    phantom : Phantom
+        From :func:`~sdm_logic.phantom.simulate`.
+    out_dir : str or Path
+        New or empty folder.
+    overwrite : bool, default False
+        Allow a non-empty folder (files of the same name are replaced).
+
+    Returns
+    -------
+    paths : dict of str to Path
+        Keys ``sa``, ``la1``, ``la2``, ``sa_labels``, ``la1_labels``,
+        ``la2_labels``, ``ground_truth``, ``parameters``.
+
+    Raises
+    ------
+    OutputError
+        If ``out_dir`` is a file, not empty, or cannot be created.
+    """
+    out = prepare_output_dir(out_dir, overwrite=overwrite)
+    study = phantom.study
+    groups = {"sa": study.sa_planes}
+    for k, plane in enumerate(study.la_planes, start=1):
+        groups[f"la{k}"] = [plane]
+    paths: dict[str, Path] = {}
+    try:
+        for key, planes in groups.items():
+            paths[key] = out / f"{key}.nii.gz"
+            write_stack(paths[key], planes, study.frame_times)
+            paths[f"{key}_labels"] = out / f"{key}_labels.nii.gz"
+            write_labels(paths[f"{key}_labels"], planes)
+        paths["ground_truth"] = out / "ground_truth.npz"
+        np.savez_compressed(paths["ground_truth"], **phantom.ground_truth())
+        paths["parameters"] = out / "phantom.json"
+        m = phantom.motion
+        info = {
+            "parameters": phantom.params.to_dict(),
+            "seed": phantom.seed,
+            "frame_times_s": m.frame_times.tolist(),
+            "es_frame": phantom.es_frame,
+            "apex_lps_mm": m.apex.tolist(),
+            "base_center_lps_mm": m.base_center.tolist(),
+            "long_axis_lps": m.long_axis.tolist(),
+            "rv_insertion_lps_mm": study.rv_insertion.tolist(),
+            "planes": [p.name for p in study.planes],
+            "files": {k: v.name for k, v in paths.items()},
+        }
+        paths["parameters"].write_text(json.dumps(info, indent=2))
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write the phantom ({exc.strerror})") from None
+    return paths
+
+
+def preview_figure(
+    phantom: Phantom, path: str | Path, *, sa_index: int | None = None, la_index: int = 0
+) -> Path:
+    """Save a PNG of one SA and one LA plane at ED, end-systole and the last frame.
+
+    Parameters
+    ----------
+    phantom : Phantom
+        The simulated study.
+    path : str or Path
+        Output PNG.
+    sa_index : int, optional
+        Index among the SA planes; default the middle slice.
+    la_index : int, default 0
+        Index among the LA planes.
+
+    Returns
+    -------
+    Path
+        The written file.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    study = phantom.study
+    sa = study.sa_planes[len(study.sa_planes) // 2 if sa_index is None else sa_index]
+    la = study.la_planes[la_index]
+    frames = [0, phantom.es_frame, study.n_frames - 1]
+    titles = ["ED", "end-systole", "last frame"]
+    # window on the myocardium (the bright blood pool saturates) and crop to the heart
+    myo = [pl.images[np.ix_(frames)][:, pl.labels == study.myocardium_label] for pl in (sa, la)]
+    vmax = float(np.percentile(np.concatenate([v.ravel() for v in myo]), 99.5))
+    fig, axes = plt.subplots(2, 3, figsize=(9.6, 6.6), constrained_layout=True)
+    for row, plane in enumerate((sa, la)):
+        jj, ii = np.nonzero(plane.labels > 0)
+        half = int(0.75 * max(np.ptp(jj), np.ptp(ii))) + 1
+        cj, ci = (jj.min() + jj.max()) // 2, (ii.min() + ii.max()) // 2
+        rows = slice(max(cj - half, 0), cj + half + 1)
+        cols = slice(max(ci - half, 0), ci + half + 1)
+        for col, (f, title) in enumerate(zip(frames, titles, strict=True)):
+            ax = axes[row, col]
+            ax.imshow(
+                plane.images[f][rows, cols], cmap="gray", vmin=0, vmax=vmax, interpolation="nearest"
+            )
+            if col == 0:
+                ax.contour(
+                    plane.labels[rows, cols] == study.myocardium_label,
+                    levels=[0.5],
+                    colors="tab:orange",
+                    linewidths=0.6,
+                )
+            ax.set_title(
+                f"{plane.name} {title} ({1000 * study.frame_times[f]:.0f} ms)", fontsize=10
+            )
+            bar = 1.0 / plane.geometry.spacing[0]  # 1 mm scale bar
+            ax.plot([2, 2 + bar], [2 * half - 2] * 2, color="w", lw=2)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.suptitle(
+        "SDM digital phantom: tagged mouse LV (orange: ED myocardium label; bar: 1 mm)",
+        fontsize=11,
+    )
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
