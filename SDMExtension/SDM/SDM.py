@@ -1,0 +1,549 @@
+"""SDM: myocardial strain from tagged cine MRI with sparse deformable models (3D Slicer module).
+
+The widget only wires the panel to :class:`SDMLogic`; the logic converts scene
+nodes to ``sdm_logic`` data and back (``SDMLib``) and calls
+``sdm_logic.analyze``.  ``sdm_logic`` and its requirements are installed on
+first use, after asking, never at import time.
+"""
+
+import importlib.util
+import logging
+import os
+from typing import Annotated, Union
+
+import slicer
+import vtk
+from slicer import (
+    vtkMRMLLabelMapVolumeNode,
+    vtkMRMLMarkupsFiducialNode,
+    vtkMRMLSegmentationNode,
+    vtkMRMLSequenceNode,
+)
+from slicer.i18n import tr as _
+from slicer.i18n import translate
+from slicer.parameterNodeWrapper import Choice, WithinRange, parameterNodeWrapper
+from slicer.ScriptedLoadableModule import (
+    ScriptedLoadableModule,
+    ScriptedLoadableModuleLogic,
+    ScriptedLoadableModuleTest,
+    ScriptedLoadableModuleWidget,
+)
+from slicer.util import VTKObservationMixin
+
+METHODS = ("l1l2", "l1", "ldm")
+"""Motion models: SDM with L1+L2 norms (Eq. 5), SDM with L1 norm (Eq. 4), L2 model (Eq. 3)."""
+
+COMPONENTS = ("Err", "Ecc", "Ell", "Erc", "Erl", "Ecl")
+"""Strain components of the output meshes (same names as ``SDMLib.STRAIN_COMPONENTS``)."""
+
+# typing.Union rather than "|": the parameter node wrapper of older Slicer releases needs it
+LabelsNode = Union[vtkMRMLLabelMapVolumeNode, vtkMRMLSegmentationNode]  # noqa: UP007
+
+PAPER = (
+    "Y. Yu, S. Zhang, J. Huang, D. Metaxas and L. Axel, <i>Sparse Deformable Models with "
+    "Application to Cardiac Motion Analysis</i>, Information Processing in Medical Imaging "
+    "(IPMI 2013), Lecture Notes in Computer Science."
+)
+
+
+#
+# SDM
+#
+
+
+class SDM(ScriptedLoadableModule):
+    """Module description shown in Slicer's module panel and Help."""
+
+    def __init__(self, parent):
+        ScriptedLoadableModule.__init__(self, parent)
+        self.parent.title = _("Sparse Deformable Models (SDM)")
+        self.parent.categories = [translate("qSlicerAbstractCoreModule", "Cardiac")]
+        self.parent.dependencies = ["Sequences", "Segmentations", "Markups", "Plots"]
+        self.parent.contributors = ["SDM developers"]
+        self.parent.helpText = _(
+            "Measures left-ventricular myocardial strain from grid-tagged cine MRI. Tag "
+            "intersections and tag lines are tracked in every plane, a meshless model of the "
+            "myocardium is built from the end-diastolic labels and moved with a sparse deformable "
+            "model that is robust to tracking outliers, and Green-Lagrange strain is reported in "
+            "the cardiac frame (radial, circumferential, longitudinal) per AHA segment.<br>"
+            "Select the tagged cine (a volume sequence), its end-diastolic labels and optionally "
+            "the RV insertion point and long-axis cines, then click Apply. The strain mesh plays "
+            "with the cine in the sequence browser; curves and peak strains are in the plot and "
+            "table views."
+        )
+        self.parent.acknowledgementText = _(
+            "Implements the method of {paper} The module follows the 3D Slicer scripted-module "
+            "conventions."
+        ).format(paper=PAPER)
+
+
+#
+# SDMParameterNode
+#
+
+
+@parameterNodeWrapper
+class SDMParameterNode:
+    """State of the SDM panel, saved with the scene.
+
+    cineSequence - short-axis tagged cine (volume sequence), frame 0 = end-diastole.
+    labels - ED labels on the cine grid (label map or segmentation).
+    rvInsertion - optional anterior RV insertion point (first control point).
+    longAxis1/2, longAxis1Labels/longAxis2Labels - optional long-axis cines and their labels.
+    method, lam, gamma - motion model, data weight, sparsity threshold in mm (0 = automatic).
+    frameInterval - s between frames; 0 = take times from the sequence index.
+    neighbors, spacing, groupSparsity - meshless graph size, point spacing in mm (0 = automatic)
+        and grouped outliers.
+    myocardiumLabel, bloodPoolLabel - label values in the label maps.
+    component - strain component shown.
+    outputMesh - the last result's mesh sequence (the display follows ``component``).
+    """
+
+    cineSequence: vtkMRMLSequenceNode
+    labels: LabelsNode
+    rvInsertion: vtkMRMLMarkupsFiducialNode
+    longAxis1: vtkMRMLSequenceNode
+    longAxis1Labels: LabelsNode
+    longAxis2: vtkMRMLSequenceNode
+    longAxis2Labels: LabelsNode
+    method: Annotated[str, Choice(list(METHODS))] = "l1l2"
+    lam: Annotated[float, WithinRange(0.01, 100.0)] = 1.0
+    gamma: Annotated[float, WithinRange(0.0, 100.0)] = 0.0
+    frameInterval: Annotated[float, WithinRange(0.0, 10.0)] = 0.0
+    neighbors: Annotated[int, WithinRange(4, 64)] = 12
+    spacing: Annotated[float, WithinRange(0.0, 10.0)] = 0.0
+    groupSparsity: bool = False
+    myocardiumLabel: Annotated[int, WithinRange(1, 255)] = 2
+    bloodPoolLabel: Annotated[int, WithinRange(1, 255)] = 3
+    component: Annotated[str, Choice(list(COMPONENTS))] = "Ecc"
+    outputMesh: vtkMRMLSequenceNode
+
+
+#
+# SDMWidget
+#
+
+
+class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
+    """The module panel: wires the .ui to the parameter node and to :class:`SDMLogic`."""
+
+    def __init__(self, parent=None) -> None:
+        ScriptedLoadableModuleWidget.__init__(self, parent)
+        VTKObservationMixin.__init__(self)
+        self.logic = None
+        self._parameterNode = None
+        self._parameterNodeGuiTag = None
+        self._shownComponent = None
+
+    def setup(self) -> None:
+        ScriptedLoadableModuleWidget.setup(self)
+        uiWidget = slicer.util.loadUI(self.resourcePath("UI/SDM.ui"))
+        self.layout.addWidget(uiWidget)
+        self.ui = slicer.util.childWidgetVariables(uiWidget)
+        uiWidget.setMRMLScene(slicer.mrmlScene)
+        self.logic = SDMLogic()
+        self.addObserver(slicer.mrmlScene, slicer.mrmlScene.StartCloseEvent, self.onSceneStartClose)
+        self.addObserver(slicer.mrmlScene, slicer.mrmlScene.EndCloseEvent, self.onSceneEndClose)
+        self.ui.applyButton.connect("clicked(bool)", self.onApplyButton)
+        self.initializeParameterNode()
+
+    def cleanup(self) -> None:
+        self.removeObservers()
+
+    def enter(self) -> None:
+        self.initializeParameterNode()
+
+    def exit(self) -> None:
+        if self._parameterNode:
+            self._parameterNode.disconnectGui(self._parameterNodeGuiTag)
+            self._parameterNodeGuiTag = None
+            self._unobserveParameterNode()
+
+    def onSceneStartClose(self, caller, event) -> None:
+        self.setParameterNode(None)
+
+    def onSceneEndClose(self, caller, event) -> None:
+        if self.parent.isEntered:
+            self.initializeParameterNode()
+
+    def initializeParameterNode(self) -> None:
+        self.setParameterNode(self.logic.getParameterNode())
+        if not self._parameterNode.cineSequence:
+            first = slicer.mrmlScene.GetFirstNodeByClass("vtkMRMLSequenceNode")
+            if (first and first.GetNumberOfDataNodes()
+                    and first.GetNthDataNode(0).IsA("vtkMRMLScalarVolumeNode")):
+                self._parameterNode.cineSequence = first
+
+    def setParameterNode(self, inputParameterNode) -> None:
+        if self._parameterNode:
+            self._parameterNode.disconnectGui(self._parameterNodeGuiTag)
+            self._unobserveParameterNode()
+        self._parameterNode = inputParameterNode
+        if self._parameterNode:
+            self._parameterNodeGuiTag = self._parameterNode.connectGui(self.ui)
+            self.addObserver(self._parameterNode, vtk.vtkCommand.ModifiedEvent,
+                             self._onParameterNodeModified)
+            self._onParameterNodeModified()
+
+    def _unobserveParameterNode(self) -> None:
+        self.removeObserver(self._parameterNode, vtk.vtkCommand.ModifiedEvent,
+                            self._onParameterNodeModified)
+
+    def _onParameterNodeModified(self, caller=None, event=None) -> None:
+        node = self._parameterNode
+        ready = bool(node and node.cineSequence and node.labels)
+        self.ui.applyButton.enabled = ready
+        self.ui.applyButton.toolTip = (
+            _("Track the tags, fit the sparse deformable model and compute strain.")
+            if ready else _("Select the tagged cine and its end-diastolic labels.")
+        )
+        if node and node.outputMesh and node.component != self._shownComponent:
+            self._shownComponent = node.component
+            with slicer.util.tryWithErrorDisplay(_("Cannot show this strain component."),
+                                                 waitCursor=True):
+                self.logic.showComponent(node.outputMesh, node.component)
+
+    def onApplyButton(self) -> None:
+        """Run the analysis with a cancellable progress dialog; errors are shown, not swallowed."""
+        with slicer.util.tryWithErrorDisplay(_("SDM analysis failed."), waitCursor=True):
+            if not self.logic.ensureDependencies():
+                self.ui.statusLabel.text = _("Dependencies not installed: nothing was run.")
+                return
+            from sdm_logic.errors import CancelledError
+
+            dialog = slicer.util.createProgressDialog(
+                windowTitle=_("SDM"), labelText=_("Starting..."), maximum=100
+            )
+            dialog.setCancelButtonText(_("Cancel"))
+
+            def progress(fraction, message):
+                dialog.setValue(int(round(100 * max(0.0, min(1.0, fraction)))))
+                dialog.setLabelText(message)
+                slicer.app.processEvents()
+                return not dialog.wasCanceled
+
+            node = self._parameterNode
+            self.ui.statusLabel.text = _("Running...")
+            try:
+                outputs = self.logic.run(
+                    node.cineSequence, node.labels,
+                    longAxis=[(cine, labels) for cine, labels in (
+                        (node.longAxis1, node.longAxis1Labels),
+                        (node.longAxis2, node.longAxis2Labels)) if cine],
+                    rvInsertion=node.rvInsertion,
+                    method=node.method, lam=node.lam, gamma=node.gamma or None,
+                    frameInterval=node.frameInterval or None, neighbors=node.neighbors,
+                    spacing=node.spacing or None, groupSparsity=node.groupSparsity,
+                    myocardiumLabel=node.myocardiumLabel, bloodPoolLabel=node.bloodPoolLabel,
+                    component=node.component, progress=progress,
+                )
+            except CancelledError:
+                self.ui.statusLabel.text = _("Cancelled; no output was added.")
+                return
+            except Exception:
+                self.ui.statusLabel.text = _("Failed; see the error message.")
+                raise
+            finally:
+                dialog.close()
+            self._shownComponent = node.component
+            node.outputMesh = outputs.mesh_sequence
+            self.ui.statusLabel.text = _("Done: {mesh}, {chart} and {peaks}.").format(
+                mesh=outputs.mesh_sequence.GetName(), chart=outputs.chart.GetName(),
+                peaks=outputs.peaks.GetName())
+
+
+#
+# SDMLogic
+#
+
+
+class SDMLogic(ScriptedLoadableModuleLogic):
+    """Scene nodes in, scene nodes out; usable from the Python console without the panel.
+
+    Example::
+
+        logic = slicer.util.getModuleLogic("SDM")
+        out = logic.run(getNode("cine"), getNode("labels"), method="l1l2", lam=1.0)
+    """
+
+    REQUESTER = "SDM"
+
+    def __init__(self) -> None:
+        ScriptedLoadableModuleLogic.__init__(self)
+
+    def getParameterNode(self):
+        return SDMParameterNode(super().getParameterNode())
+
+    # -- dependencies ------------------------------------------------------
+
+    @staticmethod
+    def requirementsPath() -> str:
+        return os.path.join(os.path.dirname(__file__), "Resources", "requirements.txt")
+
+    @classmethod
+    def requirements(cls) -> list:
+        """Third-party packages sdm_logic needs (``Resources/requirements.txt``)."""
+        with open(cls.requirementsPath(), encoding="utf-8") as f:
+            lines = [line.strip() for line in f]
+        return [line for line in lines if line and not line.startswith("#")]
+
+    @staticmethod
+    def sdmLogicSource():
+        """Folder of the sdm_logic source checkout this module belongs to, or None."""
+        root = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir, os.pardir))
+        marker = os.path.join(root, "pyproject.toml")
+        if os.path.isfile(marker) and os.path.isdir(os.path.join(root, "sdm_logic")):
+            return root
+        return None
+
+    @staticmethod
+    def _packaging():
+        """``slicer.packaging`` (Slicer's pip helpers) when this Slicer has it, else None."""
+        try:
+            import slicer.packaging
+        except ImportError:
+            return None
+        return slicer.packaging
+
+    @classmethod
+    def _missing(cls, requirements) -> list:
+        packaging = cls._packaging()
+        if packaging is not None and hasattr(packaging, "pip_check"):
+            return [r for r in requirements if not packaging.pip_check(r)]
+        import importlib.metadata
+        import re
+
+        missing = []
+        for requirement in requirements:
+            name = re.split(r"[\s<>=!~;\[]", requirement, maxsplit=1)[0]
+            try:
+                importlib.metadata.version(name)
+            except importlib.metadata.PackageNotFoundError:
+                missing.append(requirement)
+        return missing
+
+    def ensureDependencies(self, *, ask: bool = True) -> bool:
+        """Install sdm_logic and its requirements if missing, after the user agrees.
+
+        Returns False when the user declines.  Raises when sdm_logic cannot be
+        found or installation fails.
+        """
+        missing = self._missing(self.requirements())
+        needLogic = importlib.util.find_spec("sdm_logic") is None
+        if not missing and not needLogic:
+            return True
+        source = self.sdmLogicSource() if needLogic else None
+        if needLogic and source is None:
+            raise RuntimeError(
+                "sdm_logic is not installed and this module is not inside an SDM source checkout. "
+                "Install it in Slicer's Python console: slicer.util.pip_install('<path or URL of "
+                "the SDM repository>')"
+            )
+        items = missing + ([f"sdm_logic (from {source})"] if needLogic else [])
+        if ask and not slicer.util.confirmOkCancelDisplay(
+            _("SDM needs these Python packages, which will now be installed into Slicer's "
+              "Python environment:") + "\n\n" + "\n".join(items),
+            windowTitle=_("SDM - Install Python packages"),
+        ):
+            return False
+        if missing:
+            packaging = self._packaging()
+            if packaging is not None and hasattr(packaging, "pip_ensure"):
+                packaging.pip_ensure(missing, prompt_install=False, requester=self.REQUESTER,
+                                     skip_in_testing=False)
+            else:
+                slicer.util.pip_install(list(missing))  # a list: each item is one argument
+        if needLogic:
+            slicer.util.pip_install(["--no-deps", source])
+            importlib.invalidate_caches()
+        return True
+
+    # -- analysis ------------------------------------------------------------
+
+    @staticmethod
+    def parameters(**values):
+        """``SDMParameters`` from keyword values; unknown names raise ParameterError."""
+        import dataclasses
+
+        from sdm_logic.errors import ParameterError
+        from sdm_logic.pipeline import SDMParameters
+
+        known = {f.name for f in dataclasses.fields(SDMParameters)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ParameterError(
+                f"SDMParameters has no field(s) {unknown}; known: {sorted(known)}")
+        return SDMParameters(**values)
+
+    def studyFromNodes(self, cineSequence, labels, *, longAxis=(), rvInsertion=None,
+                       frameInterval=None, myocardiumLabel=2, bloodPoolLabel=3):
+        """The ``sdm_logic.CineStudy`` the scene nodes describe (LPS, frame 0 = ED)."""
+        import SDMLib
+
+        pairs = [item if isinstance(item, (tuple, list)) else (item, None) for item in longAxis]
+        return SDMLib.study_from_nodes(
+            slicer.mrmlScene, cineSequence, labels, long_axis=pairs, rv_insertion=rvInsertion,
+            export=slicer.vtkSlicerSegmentationsModuleLogic.ExportSegmentsToLabelmapNode,
+            frame_interval=frameInterval, myocardium_label=myocardiumLabel,
+            blood_pool_label=bloodPoolLabel,
+        )
+
+    def run(self, cineSequence, labels, *, longAxis=(), rvInsertion=None, method="l1l2", lam=1.0,
+            gamma=None, frameInterval=None, neighbors=12, spacing=None, groupSparsity=False,
+            myocardiumLabel=2, bloodPoolLabel=3, component="Ecc", name=None, progress=None):
+        """Analyse a tagged cine and add the results to the scene.
+
+        Parameters
+        ----------
+        cineSequence : vtkMRMLSequenceNode
+            Short-axis tagged cine (scalar volumes), frame 0 = end-diastole.
+        labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode
+            ED myocardium/blood pool on the cine grid.
+        longAxis : sequence of vtkMRMLSequenceNode or (sequence, labels) pairs
+            Optional long-axis cines.
+        rvInsertion : vtkMRMLMarkupsFiducialNode, optional
+            First control point = anterior RV insertion point.
+        method : {"l1l2", "l1", "ldm"}
+            Motion model (Eqs. 5, 4, 3 of the paper).
+        lam : float
+            Data weight lambda.
+        gamma : float or None
+            Sparsity threshold, mm; None = automatic.
+        frameInterval : float or None
+            s between frames when the cine index is not a time.
+        neighbors : int
+            Neighbours per point of the meshless graph.
+        spacing : float or None
+            Model point spacing, mm; None = chosen from the image resolution.
+        groupSparsity : bool
+            Group the outliers of a tag intersection.
+        component : str
+            Strain component shown first.
+        progress : callable, optional
+            ``progress(fraction, message) -> bool``; returning False cancels
+            (``sdm_logic.errors.CancelledError`` is raised, nothing is added).
+
+        Returns
+        -------
+        SDMLib.SDMOutputs
+            Mesh/endocardium/epicardium sequences (synchronised with the cine's
+            browser) and their displayed proxies, colour table, curves table,
+            peak-strain table and plot chart.
+        """
+        import SDMLib
+
+        from sdm_logic.pipeline import analyze
+
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        study = self.studyFromNodes(
+            cineSequence, labels, longAxis=longAxis, rvInsertion=rvInsertion,
+            frameInterval=frameInterval, myocardiumLabel=myocardiumLabel,
+            bloodPoolLabel=bloodPoolLabel)
+        params = self.parameters(method=method, lam=lam, gamma=gamma, neighbors=neighbors,
+                                 spacing=spacing, group=groupSparsity)
+        logging.info("SDM: analysing %s (%d planes, %d frames) with %s", study.name,
+                     len(study.planes), study.n_frames, params)
+        result = analyze(study, params=params, progress=progress)
+        outputs = SDMLib.add_result(
+            slicer.mrmlScene, result, cineSequence, name=name or f"SDM {cineSequence.GetName()}",
+            component=component, sequences_logic=slicer.modules.sequences.logic(),
+        )
+        self._show(outputs)
+        return outputs
+
+    @staticmethod
+    def _show(outputs) -> None:
+        slicer.modules.plots.logic().ShowChartInLayout(outputs.chart)
+        sequences = slicer.modules.sequences
+        if hasattr(sequences, "toolBar"):
+            sequences.toolBar().setActiveBrowserNode(outputs.browser)
+
+    def showComponent(self, meshSequence, component: str) -> None:
+        """Colour the result of ``meshSequence`` by ``component`` and plot its curves."""
+        import SDMLib
+
+        SDMLib.select_component(slicer.mrmlScene, meshSequence, component)
+
+
+#
+# SDMTest
+#
+
+
+class SDMTest(ScriptedLoadableModuleTest):
+    """The whole module logic on the built-in phantom (Developer mode: Reload and Test)."""
+
+    def setUp(self):
+        slicer.mrmlScene.Clear()
+
+    def runTest(self):
+        self.setUp()
+        self.test_phantom_end_to_end()
+        self.setUp()
+        self.test_cancel_adds_nothing()
+
+    def _phantomScene(self):
+        logic = SDMLogic()
+        self.assertTrue(logic.ensureDependencies(ask=False))
+        import SDMLib
+
+        from sdm_logic.phantom import PhantomParameters, simulate
+
+        phantom = simulate(PhantomParameters(), seed=0)
+        study = phantom.study
+        scene = slicer.mrmlScene
+        cine = SDMLib.sequence_from_planes(scene, study.sa_planes, study.frame_times,
+                                           name="SA cine")
+        labels = SDMLib.labelmap_from_planes(scene, study.sa_planes, name="SA labels")
+        longAxis = []
+        for k, plane in enumerate(study.la_planes, start=1):
+            longAxis.append((
+                SDMLib.sequence_from_planes(scene, [plane], study.frame_times, name=f"LA{k} cine"),
+                SDMLib.labelmap_from_planes(scene, [plane], name=f"LA{k} labels"),
+            ))
+        rv = scene.AddNewNodeByClass("vtkMRMLMarkupsFiducialNode", "RV insertion")
+        rv.AddControlPoint(*SDMLib.flip_points(study.rv_insertion))
+        return logic, phantom, cine, labels, longAxis, rv
+
+    def test_phantom_end_to_end(self):
+        import numpy as np
+        import SDMLib
+        from vtkmodules.util import numpy_support
+
+        self.delayDisplay("Simulating the tagged phantom")
+        logic, phantom, cine, labels, longAxis, rv = self._phantomScene()
+        self.delayDisplay("Running SDM")
+        out = logic.run(cine, labels, longAxis=longAxis, rvInsertion=rv, method="l1l2")
+        frames = phantom.study.n_frames
+        self.assertEqual(out.mesh_sequence.GetNumberOfDataNodes(), frames)
+        self.assertTrue(out.browser.IsSynchronizedSequenceNode(out.mesh_sequence, True))
+        ed = out.mesh_sequence.GetNthDataNode(0).GetMesh()
+        for name in ("Displacement", "AHASegment") + COMPONENTS:
+            self.assertIsNotNone(ed.GetPointData().GetArray(name), name)
+        self.assertEqual(out.mesh.GetDisplayNode().GetActiveScalarName(), "Ecc")
+        # the ED mesh, converted back from RAS, lies in the phantom's myocardium (LPS)
+        lps = SDMLib.flip_points(numpy_support.vtk_to_numpy(ed.GetPoints().GetData()))
+        self.assertGreater(np.mean(phantom.motion.inside_myocardium(lps)), 0.9)
+        # global circumferential strain at end-systole agrees with the analytic ground truth
+        ecc = numpy_support.vtk_to_numpy(out.curves.GetTable().GetColumnByName("global Ecc"))
+        f = int(np.argmin(ecc))
+        truth = float(np.mean(phantom.motion.strain(lps, f)[:, 1]))
+        self.assertLess(truth, 0.0)
+        self.assertLess(abs(ecc[f] - truth), 0.05)
+        self.assertEqual(out.chart.GetNumberOfPlotSeriesNodes(), 19)
+        self.assertEqual(out.peaks.GetTable().GetNumberOfRows(), 19 * len(COMPONENTS))
+        logic.showComponent(out.mesh_sequence, "Err")
+        self.assertEqual(out.mesh.GetDisplayNode().GetActiveScalarName(), "Err")
+        self.delayDisplay("Test passed")
+
+    def test_cancel_adds_nothing(self):
+        from sdm_logic.errors import CancelledError
+
+        logic, _phantom, cine, labels, longAxis, rv = self._phantomScene()
+        before = slicer.mrmlScene.GetNumberOfNodes()
+        with self.assertRaises(CancelledError):
+            logic.run(cine, labels, longAxis=longAxis, rvInsertion=rv,
+                      progress=lambda fraction, message: False)
+        self.assertEqual(slicer.mrmlScene.GetNumberOfNodes(), before)
+        self.delayDisplay("Cancellation test passed")

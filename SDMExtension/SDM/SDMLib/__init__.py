@@ -1,0 +1,64 @@
+"""Scene conversion for the SDM Slicer module: MRML nodes <-> ``sdm_logic`` data.
+
+Pure functions over MRML nodes; nothing here imports ``slicer`` or Qt, so the
+package runs against the ``slicer-core`` wheel in plain Python as well as in
+the Slicer application.  Positions are LPS in ``sdm_logic`` and RAS in the scene.
+"""
+
+from .charts import curve_rows, curves_table, peaks_table, select_chart_component, strain_chart
+from .colormap import COLOR_TABLE_NAME, diverging_rgb, symmetric_range
+from .coords import flip_points, mesh_lps_to_ras
+from .inputs import (
+    VolumeGrid,
+    find_segments,
+    labelmap_from_planes,
+    labels_from_labelmap,
+    labels_from_segmentation,
+    planes_from_sequence,
+    rv_insertion_from_markups,
+    sequence_frame_times,
+    sequence_from_planes,
+    volume_grid,
+)
+from .outputs import (
+    STRAIN_COMPONENTS,
+    find_browser,
+    model_sequence,
+    show_component,
+    strain_color_table,
+    synchronize,
+)
+from .scene import SDMOutputs, add_result, select_component, study_from_nodes
+
+__all__ = [
+    "COLOR_TABLE_NAME",
+    "STRAIN_COMPONENTS",
+    "SDMOutputs",
+    "VolumeGrid",
+    "add_result",
+    "curve_rows",
+    "curves_table",
+    "diverging_rgb",
+    "find_browser",
+    "find_segments",
+    "flip_points",
+    "labelmap_from_planes",
+    "labels_from_labelmap",
+    "labels_from_segmentation",
+    "mesh_lps_to_ras",
+    "model_sequence",
+    "peaks_table",
+    "planes_from_sequence",
+    "rv_insertion_from_markups",
+    "select_chart_component",
+    "select_component",
+    "sequence_frame_times",
+    "sequence_from_planes",
+    "show_component",
+    "strain_chart",
+    "strain_color_table",
+    "study_from_nodes",
+    "symmetric_range",
+    "synchronize",
+    "volume_grid",
+]

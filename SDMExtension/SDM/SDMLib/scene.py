@@ -1,0 +1,264 @@
+"""One-call glue: scene nodes -> ``CineStudy``, and an analysis result -> scene nodes.
+
+Both functions take plain objects (MRML nodes, an analysis result with
+``frame_grids()``, ``surfaces()`` and ``curves``) and never import ``slicer``, so
+they run against the MRML classes of the ``slicer-core`` wheel as well as inside
+the Slicer application.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sdm_logic.errors import InputError
+from sdm_logic.imageio import BLOOD_POOL, MYOCARDIUM, CineStudy
+
+from .charts import (
+    curve_rows,
+    curves_table,
+    peaks_table,
+    select_chart_component,
+    strain_chart,
+)
+from .coords import LPS_FROM_RAS, node_to_world, numpy_to_matrix
+from .inputs import (
+    labels_from_labelmap,
+    labels_from_segmentation,
+    planes_from_sequence,
+    rv_insertion_from_markups,
+    volume_grid,
+)
+from .outputs import (
+    find_browser,
+    model_sequence,
+    show_component,
+    strain_color_table,
+    synchronize,
+)
+
+__all__ = ["SDMOutputs", "study_from_nodes", "add_result", "select_component"]
+
+_LINKS = ("SDM.Endocardium", "SDM.Epicardium", "SDM.Chart")
+"""Attributes of the mesh sequence naming the IDs of the other outputs of its analysis."""
+
+
+@dataclass
+class SDMOutputs:
+    """The scene nodes one analysis produced (all in the same scene)."""
+
+    mesh_sequence: object
+    endo_sequence: object
+    epi_sequence: object
+    browser: object
+    mesh: object | None
+    endo: object | None
+    epi: object | None
+    color_table: object
+    curves: object
+    peaks: object
+    chart: object
+
+    def nodes(self) -> list:
+        """All output nodes (proxies included when they exist)."""
+        return [n for n in vars(self).values() if n is not None]
+
+
+def _cine_to_world(scene, sequence) -> np.ndarray:
+    browser = find_browser(scene, sequence)
+    proxy = browser.GetProxyNode(sequence) if browser is not None else None
+    return np.eye(4) if proxy is None else node_to_world(proxy)
+
+
+def _reference_volume(scene, sequence, to_world: np.ndarray):
+    """A temporary scene volume with the cine's world grid (for segmentation export)."""
+    item = sequence.GetNthDataNode(0)
+    grid = volume_grid(item, to_world=to_world)
+    reference = scene.AddNewNodeByClass("vtkMRMLScalarVolumeNode", "SDM temporary reference")
+    reference.SetAndObserveImageData(item.GetImageData())
+    reference.SetIJKToRASMatrix(numpy_to_matrix(LPS_FROM_RAS @ grid.ijk_to_lps))
+    return reference
+
+
+def _plane_labels(scene, sequence, labels_node, planes, to_world, export, labels) -> None:
+    grid = volume_grid(sequence.GetNthDataNode(0), to_world=to_world)
+    if labels_node.IsA("vtkMRMLSegmentationNode"):
+        if export is None:
+            raise InputError(
+                "a segmentation needs an exporter (Slicer's "
+                "vtkSlicerSegmentationsModuleLogic.ExportSegmentsToLabelmapNode)"
+            )
+        reference = _reference_volume(scene, sequence, to_world)
+        try:
+            array = labels_from_segmentation(
+                scene, labels_node, reference, export=export,
+                myocardium_label=labels[0], blood_pool_label=labels[1],
+            )
+        finally:
+            scene.RemoveNode(reference)
+    elif labels_node.IsA("vtkMRMLScalarVolumeNode"):
+        array = labels_from_labelmap(labels_node, grid)
+    else:
+        raise InputError(
+            f"'{labels_node.GetName()}' is a {labels_node.GetClassName()}; ED labels must be a "
+            "segmentation or a label map volume"
+        )
+    for k, plane in enumerate(planes):
+        plane.labels = array[k]
+
+
+def study_from_nodes(
+    scene,
+    cine,
+    labels,
+    *,
+    long_axis: Sequence[tuple] = (),
+    rv_insertion=None,
+    export: Callable | None = None,
+    frame_interval: float | None = None,
+    myocardium_label: int = MYOCARDIUM,
+    blood_pool_label: int = BLOOD_POOL,
+    name: str | None = None,
+) -> CineStudy:
+    """Gather a :class:`CineStudy` from scene nodes.
+
+    Parameters
+    ----------
+    scene : vtkMRMLScene
+    cine : vtkMRMLSequenceNode
+        Short-axis cine, a sequence of scalar volumes (slices base to apex).
+    labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode
+        ED myocardium (and blood pool) on the cine grid.
+    long_axis : sequence of (vtkMRMLSequenceNode, labels node or None)
+        Optional long-axis cines with their ED labels.
+    rv_insertion : vtkMRMLMarkupsNode, optional
+        Its first control point is the anterior RV insertion point.
+    export : callable, optional
+        Segmentation exporter, required when a labels node is a segmentation
+        (see :func:`inputs.labels_from_segmentation`).
+    frame_interval : float, optional
+        Time between frames, s, when the cine index is not a time.
+    myocardium_label, blood_pool_label : int
+        Label values of the label maps (ACDC convention 2 and 3 by default).
+
+    Returns
+    -------
+    CineStudy
+        SA planes then LA planes, LPS geometry, frame 0 = ED.
+    """
+    values = (myocardium_label, blood_pool_label)
+    to_world = _cine_to_world(scene, cine)
+    planes, times = planes_from_sequence(
+        cine, kind="SA", name="SA", to_world=to_world, frame_interval=frame_interval
+    )
+    _plane_labels(scene, cine, labels, planes, to_world, export, values)
+    for k, (sequence, la_labels) in enumerate(long_axis, start=1):
+        la_world = _cine_to_world(scene, sequence)
+        la_planes, la_times = planes_from_sequence(
+            sequence, kind="LA", name=f"LA{k}", to_world=la_world, frame_interval=frame_interval
+        )
+        if la_times.shape != times.shape or not np.allclose(la_times, times, atol=1e-6):
+            raise InputError(
+                f"long-axis cine '{sequence.GetName()}' has {la_times.size} frames at other times "
+                f"than the short-axis cine ({times.size} frames); all cines must share frames"
+            )
+        if la_labels is not None:
+            _plane_labels(scene, sequence, la_labels, la_planes, la_world, export, values)
+        planes.extend(la_planes)
+    rv = rv_insertion_from_markups(rv_insertion) if rv_insertion is not None else None
+    return CineStudy(
+        planes, times, rv, myocardium_label, blood_pool_label, name or cine.GetName(),
+        {"source": "3D Slicer", "cine": cine.GetName()},
+    )
+
+
+def add_result(
+    scene,
+    result,
+    cine,
+    *,
+    name: str = "SDM",
+    component: str = "Ecc",
+    sequences_logic=None,
+) -> SDMOutputs:
+    """Put an analysis result in the scene, playing with the cine.
+
+    Parameters
+    ----------
+    scene : vtkMRMLScene
+    result : sdm_logic.pipeline.AnalysisResult
+        Used through ``frame_grids()`` (per-frame ``vtkUnstructuredGrid``, LPS),
+        ``surfaces()`` (per-frame endocardial and epicardial ``vtkPolyData``
+        lists, LPS) and ``curves`` (``StrainCurves``, see :func:`charts.curve_rows`).
+    cine : vtkMRMLSequenceNode
+        The analysed cine; its index values index the output sequences.
+    name : str
+        Prefix of the node names.
+    component : str
+        Strain component shown first.
+    sequences_logic : vtkSlicerSequencesLogic, optional
+        Creates the proxy (displayed) nodes immediately.
+
+    Returns
+    -------
+    SDMOutputs
+    """
+    grids = list(result.frame_grids())
+    count = cine.GetNumberOfDataNodes()
+    if len(grids) != count:
+        raise InputError(f"the result has {len(grids)} frames but cine '{cine.GetName()}' {count}")
+    index = [cine.GetNthIndexValue(f) for f in range(count)]
+    unit = (cine.GetIndexName(), cine.GetIndexUnit())
+    endo, epi = result.surfaces()
+    mesh_seq = model_sequence(scene, grids, index, name=f"{name} mesh", active_scalar=component,
+                              index_name=unit[0], index_unit=unit[1])
+    endo_seq = model_sequence(scene, list(endo), index, name=f"{name} endocardium",
+                              active_scalar=component, index_name=unit[0], index_unit=unit[1])
+    epi_seq = model_sequence(scene, list(epi), index, name=f"{name} epicardium",
+                             active_scalar=component, index_name=unit[0], index_unit=unit[1])
+    browser = synchronize(scene, cine, [mesh_seq, endo_seq, epi_seq],
+                          sequences_logic=sequences_logic)
+    colors = strain_color_table(scene)
+    sequences = (mesh_seq, endo_seq, epi_seq)
+    proxies = [browser.GetProxyNode(s) for s in sequences]
+    for proxy, sequence, visible in zip(proxies, sequences, (1, 0, 0), strict=True):
+        if proxy is not None:
+            show_component(proxy, sequence, colors, component)
+            proxy.GetDisplayNode().SetVisibility(visible)
+    table, rows = curve_rows(result.curves)
+    curves = curves_table(scene, table, name=f"{name} strain curves")
+    peaks = peaks_table(scene, rows, name=f"{name} peak strains")
+    chart = strain_chart(scene, curves, name=f"{name} strain", component=component)
+    for attribute, node in zip(_LINKS, (endo_seq, epi_seq, chart), strict=True):
+        mesh_seq.SetAttribute(attribute, node.GetID())
+    return SDMOutputs(mesh_seq, endo_seq, epi_seq, browser, *proxies, colors, curves, peaks, chart)
+
+
+def select_component(scene, mesh_sequence, component: str) -> None:
+    """Show one strain component on every output of an analysis and in its chart.
+
+    Parameters
+    ----------
+    scene : vtkMRMLScene
+    mesh_sequence : vtkMRMLSequenceNode
+        ``SDMOutputs.mesh_sequence`` of an :func:`add_result` call (it links the
+        endo/epicardium sequences and the chart).
+    component : str
+        One of ``Err Ecc Ell Erc Erl Ecl``.
+    """
+    linked = [scene.GetNodeByID(mesh_sequence.GetAttribute(a) or "") for a in _LINKS]
+    if any(node is None for node in linked):
+        raise InputError(
+            f"'{mesh_sequence.GetName()}' is not an SDM mesh sequence (its linked outputs are "
+            "missing); choose the mesh sequence an SDM run created"
+        )
+    endo, epi, chart = linked
+    browser = find_browser(scene, mesh_sequence)
+    colors = strain_color_table(scene)
+    for sequence in (mesh_sequence, endo, epi):
+        proxy = browser.GetProxyNode(sequence) if browser is not None else None
+        if proxy is not None:
+            show_component(proxy, sequence, colors, component)
+    select_chart_component(scene, chart, component)
