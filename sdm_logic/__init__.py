@@ -5,6 +5,7 @@ Application to Cardiac Motion Analysis*, IPMI 2013.  The public API is
 re-exported here.
 """
 
+from .cpd import register_affine, register_nonrigid, register_rigid
 from .errors import (
     GeometryError,
     GraphError,
@@ -16,6 +17,7 @@ from .errors import (
     TrackingError,
 )
 from .imageio import CinePlane, CineStudy, PlaneGeometry
+from .model import Contours, LVTemplate, MeshlessModel, build_model, extract_contours
 from .phantom import LVMotion, Phantom, PhantomParameters, simulate, write_phantom
 from .solver import Fit, SparseDeformableModel
 from .strain import Strain, StrainCurves, aha_segments, deformation_gradients, green_lagrange
@@ -56,4 +58,12 @@ __all__ = [
     "track_study",
     "phase_maps",
     "estimate_tag_wavevectors",
+    "register_rigid",
+    "register_affine",
+    "register_nonrigid",
+    "MeshlessModel",
+    "build_model",
+    "Contours",
+    "extract_contours",
+    "LVTemplate",
 ]

@@ -1,0 +1,26 @@
+"""Tag tracking: Gabor filter bank phase maps, tag intersections, tracking through the cycle.
+
+Components 1-2 of the system of Yu et al. (IPMI 2013, Sec. 2.3): grid-tagged cine
+planes -> :class:`ControlTracks` for the sparse deformable model.
+"""
+
+from .harp import PhaseField, find_phase_points, newton_search
+from .phase import PhaseMap, estimate_tag_wavevectors, gabor_bank, phase_maps, wrap
+from .tracking import track_plane, track_study
+from .tracks import INTERSECTION, TAG_LINE, ControlTracks
+
+__all__ = [
+    "ControlTracks",
+    "track_plane",
+    "track_study",
+    "INTERSECTION",
+    "TAG_LINE",
+    "PhaseMap",
+    "phase_maps",
+    "estimate_tag_wavevectors",
+    "gabor_bank",
+    "wrap",
+    "PhaseField",
+    "newton_search",
+    "find_phase_points",
+]

@@ -1,0 +1,159 @@
+"""Phase-invariance (HARP) point search on tag phase maps.
+
+A material point keeps its pair of ED tag phases through the cycle, so its
+position at frame ``t`` solves ``psi_t(x) = phi_0 (mod 2 pi)``.  Newton steps
+``x <- x + J^-1 wrap(phi_0 - psi_t(x))`` with ``J`` the phase gradient converge
+to the solution within half a tag spacing of the start (Osman et al., 2000).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from .phase import PhaseMap, wrap
+
+__all__ = ["PhaseField", "newton_search", "find_phase_points"]
+
+
+class PhaseField:
+    """Bilinear sampling of a frame's phase pair, phase gradients and amplitudes (``.pm``).
+
+    Parameters
+    ----------
+    pm : PhaseMap
+        Arrays of shape (2, rows, cols).
+    """
+
+    def __init__(self, pm: PhaseMap) -> None:
+        z = np.exp(1j * pm.phase)
+        grads = []
+        for d in range(2):
+            gi = np.zeros(z[d].shape)
+            gj = np.zeros(z[d].shape)
+            gi[:, 1:-1] = np.angle(z[d][:, 2:] * np.conj(z[d][:, :-2])) / 2
+            gj[1:-1, :] = np.angle(z[d][2:, :] * np.conj(z[d][:-2, :])) / 2
+            gi[:, [0, -1]] = gi[:, [1, -2]]
+            gj[[0, -1], :] = gj[[1, -2], :]
+            grads += [gi, gj]
+        # channels: Re/Im phasor d=0,1; gradients (d, i/j); amplitudes d=0,1
+        self.channels = np.stack(
+            [z[0].real, z[0].imag, z[1].real, z[1].imag, *grads, *pm.amplitude]
+        )
+        self.shape = pm.phase.shape[1:]
+        self.pm = pm
+
+    def inside(self, x: np.ndarray) -> np.ndarray:
+        """Whether points ``(N, 2)`` ``(i, j)`` lie within the grid, bool (N,)."""
+        return (
+            (x[:, 0] >= 0) & (x[:, 0] <= self.shape[1] - 1)
+            & (x[:, 1] >= 0) & (x[:, 1] <= self.shape[0] - 1)
+        )
+
+    def sample(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Phases (N, 2), gradients (N, 2, 2) (row d = grad of psi_d) and amplitudes (N, 2)."""
+        i = np.clip(x[:, 0], 0, self.shape[1] - 1.000001)
+        j = np.clip(x[:, 1], 0, self.shape[0] - 1.000001)
+        i0, j0 = np.floor(i).astype(int), np.floor(j).astype(int)
+        fi, fj = i - i0, j - j0
+        c = self.channels
+        v = (
+            c[:, j0, i0] * (1 - fi) * (1 - fj)
+            + c[:, j0, i0 + 1] * fi * (1 - fj)
+            + c[:, j0 + 1, i0] * (1 - fi) * fj
+            + c[:, j0 + 1, i0 + 1] * fi * fj
+        )
+        phase = np.stack([np.arctan2(v[1], v[0]), np.arctan2(v[3], v[2])], axis=1)
+        grad = v[4:8].T.reshape(-1, 2, 2)
+        return phase, grad, v[8:10].T
+
+
+def newton_search(
+    field: PhaseField,
+    start: np.ndarray,
+    target: np.ndarray,
+    nominal: np.ndarray,
+    *,
+    n_iter: int = 6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points near ``start`` whose phase pair equals ``target`` (mod 2 pi).
+
+    Parameters
+    ----------
+    field : PhaseField
+        Phase maps of the frame searched.
+    start : ndarray of shape (N, 2)
+        Initial positions ``(i, j)``, pixels.
+    target : ndarray of shape (N, 2)
+        Phase pairs sought, rad.
+    nominal : ndarray of shape (2, 2)
+        Nominal wave vectors (rows), the Jacobian where the measured one is singular.
+    n_iter : int
+        Newton iterations; steps are limited to a quarter tag spacing.
+
+    Returns
+    -------
+    x : ndarray of shape (N, 2)
+        Positions found, pixels.
+    residual : ndarray of shape (N,)
+        Largest remaining wrapped phase difference, rad.
+    """
+    x = np.array(start, float)
+    kmag = np.hypot(nominal[:, 0], nominal[:, 1]).min()
+    max_step = 0.25 * 2 * np.pi / kmag
+    det_min = 0.1 * abs(np.linalg.det(nominal))
+    for _ in range(n_iter):
+        phase, jac, _ = field.sample(x)
+        r = wrap(target - phase)
+        det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
+        singular = np.abs(det) < det_min
+        jac[singular] = nominal
+        det[singular] = np.linalg.det(nominal)
+        step = np.stack([jac[:, 1, 1] * r[:, 0] - jac[:, 0, 1] * r[:, 1],
+                         jac[:, 0, 0] * r[:, 1] - jac[:, 1, 0] * r[:, 0]], axis=1) / det[:, None]
+        norm = np.hypot(step[:, 0], step[:, 1])
+        step *= np.minimum(1.0, max_step / np.maximum(norm, 1e-12))[:, None]
+        x += step
+    phase, _, _ = field.sample(x)
+    return x, np.abs(wrap(target - phase)).max(axis=1)
+
+
+def find_phase_points(
+    field: PhaseField,
+    mask: np.ndarray,
+    target: tuple[float, float],
+    nominal: np.ndarray,
+    *,
+    tol: float = 0.05,
+) -> np.ndarray:
+    """All sub-pixel points inside ``mask`` with the phase pair ``target``.
+
+    Newton searches start from every mask pixel; converged results are merged
+    within half a pixel and kept when they fall inside the mask.
+
+    Returns
+    -------
+    points : ndarray of shape (P, 2)
+        ``(i, j)`` positions, pixels, sorted by ``j`` then ``i``.
+    """
+    jj, ii = np.nonzero(mask)
+    seeds = np.stack([ii, jj], axis=1).astype(float)
+    x, res = newton_search(field, seeds, np.broadcast_to(target, seeds.shape), nominal)
+    x = x[(res < tol) & field.inside(x)]
+    rounded = np.round(x).astype(int)
+    x = x[mask[rounded[:, 1], rounded[:, 0]]]
+    if len(x) == 0:
+        return np.zeros((0, 2))
+    pairs = cKDTree(x).query_pairs(0.5, output_type="ndarray")  # rows (a, b), a < b
+    keep = np.ones(len(x), bool)
+    keep[pairs[:, 1]] = False  # one point per cluster of converged searches
+    x = x[keep]
+    return x[np.lexsort((x[:, 0], x[:, 1]))]
+
+
+def dilate(mask: np.ndarray, radius: float) -> np.ndarray:
+    """Binary dilation of a 2D mask by a disc of ``radius`` pixels."""
+    if radius <= 0:
+        return mask.copy()
+    return ndimage.distance_transform_edt(~mask) <= radius

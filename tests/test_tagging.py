@@ -1,0 +1,304 @@
+"""Tests of sdm_logic.tagging: Gabor phase maps, tag points and tag tracking.
+
+Two kinds of ground truth: an analytic tagged annulus (known displacement, tag
+phases and wave vectors) for unit tests, and a reduced project phantom (one SA
+and two LA planes, mouse resolution, SNR and fading unchanged) for acceptance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sdm_logic import GeometryError, PlaneGeometry, TrackingError
+from sdm_logic.tagging import (
+    INTERSECTION,
+    TAG_LINE,
+    ControlTracks,
+    estimate_tag_wavevectors,
+    gabor_bank,
+    phase_maps,
+    track_plane,
+    track_study,
+    wrap,
+)
+
+PIXEL = 0.1  # mm
+
+
+def tagged_annulus(
+    *, n_frames=20, size=100, spacing=7.0, angles=(20.0, 110.0), snr=14.0, seed=0, fading=0.35
+):
+    """Analytic 1-1 SPAMM cine of a contracting, twisting annulus.
+
+    Myocardium (radius 15-25 px, tags fading to ``fading`` of their ED depth),
+    bright blood whose tags wash out within a frame, a static tagged chest wall
+    (radius 32-44 px), dark lung, Rician noise at ``snr``.  Dark tag lines lie at
+    phase 0 of ``phase(X) = k . X + offset``.
+    """
+    rng = np.random.default_rng(seed)
+    c = np.array([size / 2 - 0.3, size / 2 + 0.4])
+    th = np.deg2rad(angles)
+    k = 2 * np.pi / spacing * np.stack([np.cos(th), np.sin(th)], 1)
+    offset = rng.uniform(-np.pi, np.pi, 2)
+    r0, r1, t_es = 15.0, 25.0, 8
+    t = np.arange(n_frames)
+    s = np.where(
+        t <= t_es,
+        (1 - np.cos(np.pi * t / t_es)) / 2,
+        0.05 + 0.95 * (1 + np.cos(np.pi * (t - t_es) / (n_frames - 1 - t_es))) / 2,
+    )
+
+    def endo(f):
+        return r0 * (1 - 0.3 * s[f])
+
+    def forward(X, f):
+        p = X - c
+        R, A = np.hypot(*p.T), np.arctan2(p[:, 1], p[:, 0])
+        r = np.sqrt(np.maximum(R**2 - r0**2 + endo(f) ** 2, 0))
+        a = A + s[f] * (0.2 * np.clip((R - r0) / (r1 - r0), 0, 1) + 0.08)
+        return c + np.array([1.5, -1.0]) * s[f] + np.stack([r * np.cos(a), r * np.sin(a)], 1)
+
+    def inverse(x, f):
+        p = x - c - np.array([1.5, -1.0]) * s[f]
+        r, a = np.hypot(*p.T), np.arctan2(p[:, 1], p[:, 0])
+        R = np.sqrt(np.maximum(r**2 + r0**2 - endo(f) ** 2, 0))
+        A = a - s[f] * (0.2 * np.clip((R - r0) / (r1 - r0), 0, 1) + 0.08)
+        return c + np.stack([R * np.cos(A), R * np.sin(A)], 1), R
+
+    jj, ii = np.mgrid[0:size, 0:size]
+    x = np.stack([ii.ravel(), jj.ravel()], 1).astype(float)
+    rs = np.hypot(*(x - c).T)
+    depth = fading ** (t / (n_frames - 1))
+    images = np.empty((n_frames, size, size))
+    for f in range(n_frames):
+        X, R = inverse(x, f)
+        g = np.prod((1 - np.cos(X @ k.T + offset)) / 2, axis=1)
+        g_static = np.prod((1 - np.cos(x @ k.T + offset)) / 2, axis=1)
+        myo, blood = (R >= r0) & (R <= r1), R < r0
+        chest = (rs >= 32) & (rs <= 44)
+        mz_myo = 1 - (1 - g) * depth[f]
+        mz_blood = 1 - (1 - g) * depth[f] * np.exp(-f / 1.0)
+        mz_static = 1 - (1 - g_static) * depth[f]
+        rho = np.where(myo, 1.0, np.where(blood, 1.2, np.where(chest, 0.75, 0.08)))
+        mz = np.where(myo, mz_myo, np.where(blood, mz_blood, mz_static))
+        images[f] = (rho * mz).reshape(size, size)
+    noise = rng.normal(0, 1 / snr, (2, *images.shape))
+    images = np.hypot(images + noise[0], noise[1])
+    mask = ((rs >= r0) & (rs <= r1)).reshape(size, size)
+    return dict(images=images, mask=mask, k=k, offset=offset, forward=forward, t_es=t_es)
+
+
+@pytest.fixture(scope="module")
+def annulus():
+    return tagged_annulus()
+
+
+def _geometry(oblique=False):
+    if not oblique:
+        return PlaneGeometry(np.zeros(3), np.eye(3), (PIXEL, PIXEL), 1.0)
+    q, _ = np.linalg.qr(np.array([[0.8, 0.3, 0.5], [-0.4, 0.9, 0.1], [0.2, -0.1, 0.95]]))
+    q[:, 2] = np.cross(q[:, 0], q[:, 1])
+    return PlaneGeometry(np.array([12.0, -4.0, 30.0]), q, (PIXEL, PIXEL), 0.8)
+
+
+@pytest.fixture(scope="module")
+def annulus_tracks(annulus):
+    tracks, phase = track_plane(annulus["images"], annulus["mask"], _geometry(True),
+                                return_phase=True)
+    return tracks, phase
+
+
+def test_estimate_wavevectors_recovers_the_grid(annulus):
+    k = estimate_tag_wavevectors(annulus["images"][0])
+    np.testing.assert_allclose(k, annulus["k"], rtol=0, atol=0.01 * np.hypot(*annulus["k"][0]))
+
+
+def test_gabor_bank_is_centred_on_the_nominal_wavevector():
+    bank = gabor_bank(np.array([0.9, 0.1]), n_orientations=3, n_spacings=5)
+    assert bank.shape == (15, 2)
+    np.testing.assert_allclose(np.median(np.hypot(*bank.T)), np.hypot(0.9, 0.1), rtol=0.05)
+    np.testing.assert_allclose(bank[len(bank) // 2], [0.9, 0.1], atol=0.1)
+
+
+def test_phase_map_of_a_pure_grid_is_exact():
+    k = np.array([[0.8, 0.25], [-0.2, 0.85]])
+    jj, ii = np.mgrid[0:64, 0:64]
+    phase = np.stack([k[d, 0] * ii + k[d, 1] * jj + 0.3 * d for d in range(2)])
+    image = np.prod((1 - np.cos(phase)) / 2, axis=0)
+    pm = phase_maps(image, k)
+    inner = (slice(12, -12), slice(12, -12))  # windows fully inside the image (3 sigma)
+    err = np.abs(wrap(pm.phase[:, inner[0], inner[1]] - (phase[:, inner[0], inner[1]] + np.pi)))
+    assert np.median(err) < 1e-3 and err.max() < 0.05
+
+
+def test_ed_phase_matches_the_truth_in_the_myocardium(annulus):
+    pm = phase_maps(annulus["images"][0], estimate_tag_wavevectors(annulus["images"][0]),
+                    certainty=annulus["mask"].astype(float))
+    jj, ii = np.nonzero(annulus["mask"])
+    truth = np.stack([ii, jj], 1) @ annulus["k"].T + annulus["offset"] + np.pi
+    err = np.abs(wrap(pm.phase[:, jj, ii].T - truth))
+    assert np.median(err) < 0.1
+
+
+def test_tracks_follow_the_known_motion(annulus, annulus_tracks):
+    tracks, _ = annulus_tracks
+    truth = np.stack([annulus["forward"](tracks.pixels[0], f) for f in range(tracks.n_frames)])
+    err = np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))[1:]
+    assert np.median(err) < 0.4
+    assert np.percentile(err, 90) < 1.0
+    assert np.mean(err > 3.5) < 0.02  # gross errors (> half a tag spacing)
+
+
+def test_tracks_follow_the_contract(annulus_tracks):
+    tracks, phase = annulus_tracks
+    geo = _geometry(True)
+    m, n_frames = tracks.n_points, tracks.n_frames
+    assert tracks.positions.shape == (n_frames, m, 3) and tracks.basis.shape == (m, 3, 2)
+    assert tracks.valid.shape == tracks.confidence.shape == (n_frames, m)
+    np.testing.assert_array_equal(tracks.positions[0], tracks.ed_positions)
+    np.testing.assert_allclose(tracks.positions, geo.index_to_physical(tracks.pixels))
+    np.testing.assert_allclose(geo.distance(tracks.positions), 0, atol=1e-9)
+    inter, line = tracks.kind == INTERSECTION, tracks.kind == TAG_LINE
+    assert inter.sum() >= 15 and line.sum() >= inter.sum()
+    np.testing.assert_allclose(tracks.basis[inter], np.broadcast_to(geo.basis, (inter.sum(), 3, 2)))
+    b0 = tracks.basis[line, :, 0]
+    np.testing.assert_allclose(np.linalg.norm(b0, axis=1), 1)
+    np.testing.assert_allclose(tracks.basis[line, :, 1], 0)
+    np.testing.assert_allclose(b0 @ geo.normal, 0, atol=1e-9)
+    assert np.all((tracks.confidence >= 0) & (tracks.confidence <= 1))
+    assert phase.phase.shape == (n_frames, 2, 100, 100)
+
+
+def test_tag_line_normals_are_the_tag_normals(annulus, annulus_tracks):
+    tracks, _ = annulus_tracks
+    geo = _geometry(True)
+    k3 = annulus["k"] @ geo.basis.T  # pixels are square: k in mm^-1 is k_px / PIXEL
+    k3 /= np.linalg.norm(k3, axis=1, keepdims=True)
+    b0 = tracks.basis[tracks.kind == TAG_LINE, :, 0]
+    assert np.all(np.max(np.abs(b0 @ k3.T), axis=1) > 0.95)
+
+
+def test_lost_contrast_is_flagged_not_dropped(annulus):
+    images = annulus["images"].copy()
+    rng = np.random.default_rng(3)
+    images[12:] = np.abs(1 + rng.normal(0, 1 / 14, images[12:].shape))  # tags gone
+    tracks = track_plane(images, annulus["mask"], _geometry())
+    assert tracks.valid[:12].mean() > 0.9
+    assert tracks.valid[14:].mean() < 0.1
+    assert np.all(np.isfinite(tracks.positions))
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["untagged", "untagged, tags given", "empty mask", "mask grid", "spacing too fine",
+     "spacing given too fine"],
+)
+def test_bad_input_gets_a_clear_error(annulus, case):
+    images, mask, geo = annulus["images"], annulus["mask"], _geometry()
+    kwargs = {}
+    if case.startswith("untagged"):
+        rng = np.random.default_rng(1)
+        images = np.abs(1 + rng.normal(0, 1 / 14, images.shape))
+        if case.endswith("given"):
+            kwargs = dict(tag_spacing=0.7, tag_angles=(20.0, 110.0))
+    elif case == "empty mask":
+        mask = np.zeros_like(mask)
+    elif case == "mask grid":
+        mask = mask[:-4]
+    elif case == "spacing too fine":
+        images = tagged_annulus(n_frames=2, spacing=2.2)["images"]
+    else:
+        kwargs = dict(tag_spacing=0.25, tag_angles=(0.0, 90.0))
+    error = GeometryError if case == "mask grid" else TrackingError
+    with pytest.raises(error, match="mask|tag"):
+        track_plane(images, mask, geo, **kwargs)
+
+
+# ------------------------------------------------------------------ phantom
+@pytest.fixture(scope="module")
+def phantom():
+    phantom_mod = pytest.importorskip("sdm_logic.phantom")
+    params = phantom_mod.PhantomParameters(
+        n_sa=1, sa_base_offset=2.1, supersampling=2, slice_samples=3
+    )
+    return phantom_mod.simulate(params, seed=0)
+
+
+@pytest.fixture(scope="module")
+def phantom_tracks(phantom):
+    return track_study(phantom.study)
+
+
+def test_phantom_phase_maps(phantom):
+    plane = phantom.study.planes[0]
+    mask = plane.labels == phantom.study.myocardium_label
+    _, pm = track_plane(plane.images, mask, plane.geometry, return_phase=True)
+    geo, es = plane.geometry, phantom.es_frame
+    rows, cols = mask.shape
+    jj, ii = np.mgrid[0:rows, 0:cols]
+    pix = np.stack([ii.ravel(), jj.ravel()], 1).astype(float)
+    for frame, limit in ((0, 0.2), (es, 0.35)):
+        X = phantom.motion.inverse(geo.index_to_physical(pix), frame)
+        inside = np.all(np.isfinite(X), axis=1)
+        inside[inside] = phantom.motion.inside_myocardium(X[inside])
+        truth = phantom.tag_phase(0, X[inside]) + np.pi  # dark lines at phantom phase 0
+        p = pix[inside].astype(int)
+        err = np.abs(wrap(pm.phase[frame][:, p[:, 1], p[:, 0]].T - truth))
+        assert np.median(err) < limit, (frame, np.median(err))
+
+
+def test_phantom_tracking_accuracy(phantom, phantom_tracks):
+    tracks = phantom_tracks
+    assert set(np.unique(tracks.plane)) == {0, 1, 2}
+    errs = []
+    for n in range(3):
+        sel = tracks.plane == n
+        truth = np.stack([
+            phantom.apparent_inplane(n, tracks.pixels[0, sel], f) for f in range(tracks.n_frames)
+        ])
+        errs.append(np.hypot(*(tracks.pixels[:, sel] - truth).transpose(2, 0, 1))[1:].ravel())
+    err = np.concatenate(errs)
+    err = err[np.isfinite(err)]
+    assert np.median(err) < 0.4
+    assert np.percentile(err, 90) < 1.0
+
+
+def test_phantom_intersections_are_found(phantom, phantom_tracks):
+    found = total = 0
+    for n, plane in enumerate(phantom.study.planes):
+        mask = plane.labels == phantom.study.myocardium_label
+        truth = _true_intersections(phantom, n, mask)
+        ours = phantom_tracks.pixels[0][(phantom_tracks.plane == n)
+                                        & (phantom_tracks.kind == INTERSECTION)]
+        d = np.linalg.norm(truth[:, None] - ours[None], axis=2).min(axis=1)
+        found += np.sum(d < 1.0)
+        total += len(truth)
+    assert total > 30 and found / total >= 0.8
+
+
+def _true_intersections(phantom, n, mask):
+    """Pixel positions (P, 2) of the dark tag crossings inside the ED mask."""
+    geo, tag = phantom.study.planes[n].geometry, phantom.tags[n]
+    a = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.basis * geo.spacing))
+    b = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.origin - tag.origin))
+    rows, cols = mask.shape
+    corners = np.array([[0, 0], [cols, 0], [0, rows], [cols, rows]], float) @ a.T + b
+    lo, hi = np.floor(corners.min(0) / (2 * np.pi)), np.ceil(corners.max(0) / (2 * np.pi))
+    n1, n2 = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
+    ij = np.linalg.solve(a, (np.stack([n1.ravel(), n2.ravel()]) * 2 * np.pi - b[:, None])).T
+    r = np.round(ij).astype(int)
+    ok = (r[:, 0] >= 0) & (r[:, 0] < cols) & (r[:, 1] >= 0) & (r[:, 1] < rows)
+    ij, r = ij[ok], r[ok]
+    return ij[mask[r[:, 1], r[:, 0]]]
+
+
+def test_track_study_concatenates_planes(phantom, phantom_tracks):
+    counts = np.bincount(phantom_tracks.plane)
+    assert np.all(counts > 20)
+    assert isinstance(phantom_tracks, ControlTracks)
+    for n, plane in enumerate(phantom.study.planes):
+        sel = phantom_tracks.plane == n
+        np.testing.assert_allclose(
+            plane.geometry.distance(phantom_tracks.positions[:, sel]), 0, atol=1e-9
+        )
