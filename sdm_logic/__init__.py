@@ -7,6 +7,7 @@ re-exported here.
 
 from .cpd import register_affine, register_nonrigid, register_rigid
 from .errors import (
+    CancelledError,
     GeometryError,
     GraphError,
     InputError,
@@ -16,9 +17,10 @@ from .errors import (
     SDMError,
     TrackingError,
 )
-from .imageio import CinePlane, CineStudy, PlaneGeometry
+from .imageio import CinePlane, CineStudy, PlaneGeometry, load_study, read_labels, read_stack
 from .model import Contours, LVTemplate, MeshlessModel, build_model, extract_contours
 from .phantom import LVMotion, Phantom, PhantomParameters, simulate, write_phantom
+from .pipeline import AnalysisResult, SDMParameters, analyze, compare_methods
 from .solver import Fit, SparseDeformableModel
 from .strain import Strain, StrainCurves, aha_segments, deformation_gradients, green_lagrange
 from .tagging import ControlTracks, estimate_tag_wavevectors, phase_maps, track_plane, track_study
@@ -35,6 +37,14 @@ __all__ = [
     "ParameterError",
     "TrackingError",
     "OutputError",
+    "CancelledError",
+    "analyze",
+    "compare_methods",
+    "SDMParameters",
+    "AnalysisResult",
+    "load_study",
+    "read_stack",
+    "read_labels",
     "CinePlane",
     "CineStudy",
     "PlaneGeometry",

@@ -1,0 +1,164 @@
+"""Register the LV template to sparse contour points (coarse to fine CPD).
+
+1. *Moments*: the long axis comes with the contours (SA plane normals, sign from
+   the apical cap); the axis line passes through the centroid of the
+   epicardial points, the apex is the most apical epicardial point, the base
+   the most basal contour point, the radius a high percentile of the
+   epicardial distances from the axis.  The template is mapped onto that box.
+2. *Rigid* CPD with scale, 3. *affine* CPD (both on a coarser template and
+   thinner data), 4. *non-rigid* CPD with a Gaussian kernel (width ``beta``
+   times the epicardial radius, low-rank kernel).  The composed transformation
+   is applied to finer template surfaces for the output.
+
+Endo- and epicardium are registered jointly: one transformation moves both
+template surfaces, and labels restrict endocardial template points to
+endocardial contour points (and epi to epi).  A kernel wider than the wall
+moves the two surfaces coherently, so they do not cross.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyvista as pv
+
+from ..cpd import CPDResult, register_affine, register_nonrigid, register_rigid
+from .contours import Contours
+from .template import LVTemplate
+
+__all__ = ["SurfaceFit", "fit_surfaces", "cardiac_frame_basis"]
+
+
+@dataclass
+class SurfaceFit:
+    """Template surfaces fitted to contour points.
+
+    Attributes
+    ----------
+    endo, epi : pyvista.PolyData
+        Fitted surfaces, extending above the base plane (uncut).
+    origin : ndarray of shape (3,)
+        A point on the long axis (centroid of the epicardial points), mm.
+    axis : ndarray of shape (3,)
+        Unit long axis apex -> base.
+    t_base : float
+        Position of the base plane along ``axis`` (``x @ axis``), mm.
+    radius : float
+        Estimated epicardial radius, mm.
+    stages : dict
+        ``{"rigid"|"affine"|"nonrigid": (sigma2 mm^2, iterations, converged)}``.
+    """
+
+    endo: pv.PolyData
+    epi: pv.PolyData
+    origin: np.ndarray
+    axis: np.ndarray
+    t_base: float
+    radius: float
+    stages: dict
+
+
+def cardiac_frame_basis(axis: np.ndarray) -> np.ndarray:
+    """Right-handed orthonormal basis ``(3, 3)`` whose third column is ``axis``."""
+    axis = axis / np.linalg.norm(axis)
+    helper = np.eye(3)[np.argmin(np.abs(axis))]
+    e1 = np.cross(helper, axis)
+    e1 /= np.linalg.norm(e1)
+    return np.column_stack([e1, np.cross(axis, e1), axis])
+
+
+def _thin(points: np.ndarray, cell: float) -> np.ndarray:
+    """Keep one point per cube of side ``cell`` (the first in input order)."""
+    keys = np.floor(points / cell).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return points[np.sort(first)]
+
+
+def fit_surfaces(
+    contours: Contours,
+    *,
+    template: LVTemplate,
+    beta: float,
+    lam: float,
+    w: float,
+    rank: int,
+    seed: int,
+    data_spacing: float,
+    fit_subdivisions: int = 3,
+    out_subdivisions: int = 4,
+) -> SurfaceFit:
+    """Fit the template's endo/epi surfaces to the contour points.
+
+    Parameters
+    ----------
+    contours : Contours
+    template : LVTemplate
+    beta : float
+        Kernel width of the non-rigid stage, in units of the epicardial radius.
+    lam, w : float
+        CPD smoothness weight and outlier weight.
+    rank : int
+        Rank of the low-rank kernel approximation.
+    seed : int
+        Seed of the randomised eigendecomposition.
+    data_spacing : float
+        Contour points are thinned to about one per cube of this side, mm.
+    fit_subdivisions, out_subdivisions : int
+        Template resolution during fitting and of the output surfaces.
+
+    Returns
+    -------
+    SurfaceFit
+    """
+    axis = contours.long_axis
+    E = cardiac_frame_basis(axis)
+    t_epi = contours.epi @ axis
+    t_all = np.concatenate([contours.endo @ axis, t_epi])
+    origin = contours.epi.mean(axis=0)
+    origin = origin - (origin @ axis) * axis  # the axis line, parametrised by x @ axis
+    radial = contours.epi - origin - np.outer(t_epi, axis)
+    radius = float(np.percentile(np.linalg.norm(radial, axis=1), 90))
+    t_apex, t_base = float(t_epi.min()), float(t_all.max())
+    s_z = (t_base - t_apex) / template.length
+
+    def init(p: np.ndarray) -> np.ndarray:
+        """Template frame -> mm: radius and apex-base box of the data."""
+        local = np.column_stack(
+            [radius * p[:, 0], radius * p[:, 1], t_apex + s_z * (p[:, 2] - template.apex[2])]
+        )
+        return origin + local @ E.T
+
+    def point_sets(subdivisions: int, spacing: float) -> dict:
+        """Template points (moved by ``init``) and thinned data, labelled 0 endo / 1 epi."""
+        endo_t, epi_t = template.surfaces(subdivisions, extended=False)
+        x_endo, x_epi = _thin(contours.endo, spacing), _thin(contours.epi, spacing)
+        return {
+            "X": np.vstack([x_endo, x_epi]),
+            "Y": init(np.vstack([endo_t.points, epi_t.points])),
+            "x_labels": np.repeat([0, 1], [len(x_endo), len(x_epi)]),
+            "y_labels": np.repeat([0, 1], [endo_t.n_points, epi_t.n_points]),
+            "w": w,
+        }
+
+    # rigid and affine on a coarser template and data; their transforms apply to any points
+    coarse = point_sets(fit_subdivisions - 1, data_spacing)
+    rig = register_rigid(**coarse, scale=True, max_iter=30, tol=1e-5)
+    aff = register_affine(**{**coarse, "Y": rig.moved}, max_iter=30, tol=1e-5)
+    fine = point_sets(fit_subdivisions, data_spacing)
+    fine["Y"] = aff.transform(rig.transform(fine["Y"]))
+    non = register_nonrigid(
+        **fine, beta=beta * radius, lam=lam, rank=rank, seed=seed, max_iter=150, tol=1e-5
+    )
+    stages = {name: _summary(r) for name, r in (("rigid", rig), ("affine", aff), ("nonrigid", non))}
+
+    def warp(p: np.ndarray) -> np.ndarray:
+        return non.transform(aff.transform(rig.transform(init(p))))
+
+    endo_f, epi_f = template.surfaces(out_subdivisions)
+    endo_f.points, epi_f.points = warp(np.asarray(endo_f.points)), warp(np.asarray(epi_f.points))
+    return SurfaceFit(endo_f, epi_f, origin, axis, t_base, radius, stages)
+
+
+def _summary(r: CPDResult) -> tuple[float, int, bool]:
+    return float(r.sigma2), int(r.n_iter), bool(r.converged)
