@@ -1,4 +1,4 @@
-"""Command-line interface: ``sdm demo | run | phantom | validate``.
+"""Command-line interface: ``sdm demo | run | phantom | validate | batch``.
 
 Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in
 :func:`build_parser`.  Bad input raises :class:`~sdm_logic.errors.SDMError`,
@@ -28,6 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
     ph.add_argument("--out", required=True, help="new or empty output folder")
     ph.add_argument("--preview", action="store_true", help="also write preview.png")
     ph.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    ph.add_argument("--cohort", type=int, metavar="N", help="write N studies + cohort.csv")
+    ph.add_argument("--infarct-fraction", type=float, default=None, metavar="F",
+                    help="with --cohort: fraction of infarct studies (default 0.5)")
     ph.set_defaults(func=_cmd_phantom)
 
     run = sub.add_parser("run", help="analyse a tagged cine study from files")
@@ -47,6 +50,22 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0, help="seed of noise and variants")
     demo.add_argument("--force", action="store_true", help="replace a non-empty --out")
     demo.set_defaults(func=_cmd_demo)
+
+    val = sub.add_parser("validate", help="the paper's synthetic validation (Fig. 2)")
+    val.add_argument("--samples", type=int, default=None, help="samples per setting (1000)")
+    val.add_argument("--seed", type=int, default=0, help="seed of every draw (default 0)")
+    val.add_argument("--quick", action="store_true", help="50 samples per setting (CI, README)")
+    val.add_argument("--out", default="sdm-validation", help="output folder (sdm-validation)")
+    val.add_argument("--force", action="store_true", help="replace a non-empty --out")
+    val.set_defaults(func=_cmd_validate)
+
+    bat = sub.add_parser("batch", help="analyse a cohort.csv on dask.distributed")
+    bat.add_argument("cohort", help="cohort table (sdm phantom --cohort writes one)")
+    bat.add_argument("--out", required=True, help="output folder; a rerun skips complete studies")
+    bat.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
+    bat.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    _solver_options(bat)
+    bat.set_defaults(func=_cmd_batch)
     return parser
 
 
@@ -136,6 +155,8 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
     from .phantom import preview_figure, simulate, write_phantom
     from .phantom.output import prepare_output_dir
 
+    if args.cohort is not None or args.infarct_fraction is not None:
+        return _phantom_cohort(args)
     out = prepare_output_dir(args.out)  # fail before the simulation, not after
     ph = simulate(seed=args.seed, progress=True)
     paths = write_phantom(ph, out, overwrite=True)
@@ -143,6 +164,58 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
         paths["preview"] = preview_figure(ph, paths["sa"].parent / "preview.png")
     for key, path in paths.items():
         print(f"{key}: {path}")
+    return 0
+
+
+def _phantom_cohort(args: argparse.Namespace) -> int:
+    """``sdm phantom --cohort N``: N phantom studies (some infarcted) and cohort.csv."""
+    from .batch import write_cohort
+    from .errors import ParameterError
+
+    if args.cohort is None:
+        raise ParameterError("--infarct-fraction needs --cohort N (the number of studies)")
+    if args.preview:
+        raise ParameterError("--preview writes one study's figure; omit it with --cohort")
+    fraction = 0.5 if args.infarct_fraction is None else args.infarct_fraction
+    table = write_cohort(args.out, args.cohort, infarct_fraction=fraction, seed=args.seed,
+                         progress=True)
+    print(f"cohort: {table}")
+    return 0
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    """``sdm batch``: every study of a cohort table on dask.distributed, then aggregation."""
+    from .batch import run_batch
+    from .pipeline import SDMParameters
+
+    params = SDMParameters(method=args.method, lam=args.lam, gamma=args.gamma, group=args.group)
+    report = run_batch(args.cohort, args.out, params, scheduler=args.scheduler,
+                       workers=args.workers, progress=True)
+    print(f"sdm batch: {len(report.analysed)} analysed, {len(report.skipped)} already complete, "
+          f"{len(report.failures)} failed ({report.seconds:.1f} s) -> {report.out_dir}")
+    for f in report.failures:
+        print(f"  failed {f.study}: {f.error_type}: {f.message}", file=sys.stderr)
+    return 1 if report.failures else 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    """``sdm validate``: the three experiments of Fig. 2 -> CSV, PNG, summary.json."""
+    from .validation import ValidationSettings, run_validation, write_validation_into
+    from .vtkio import atomic_output_dir
+
+    samples = args.samples if args.samples is not None else (50 if args.quick else 1000)
+    settings = ValidationSettings(samples=samples, seed=args.seed)
+    with atomic_output_dir(args.out, force=args.force) as tmp:
+        result = run_validation(settings, progress=True)
+        write_validation_into(tmp, result)
+    g = result.summary()["gamma"]
+    print(f"sdm validate: wrote {args.out} ({result.seconds:.1f} s)")
+    print(
+        f"  (a) SDM-L1+L2 error minimum {g['minimum_error_mm']:.4f} mm at gamma = "
+        f"{g['minimum_gamma_mm']:.4f} mm; default gamma {result.default_gamma:.4f} mm gives "
+        f"{g['default_error_mm']:.4f} mm (x{g['default_to_minimum_error_ratio']:.2f}); "
+        f"LDM {g['ldm_error_mm']:.4f} mm, SDM-L1 {g['l1_error_mm']:.4f} mm"
+    )
     return 0
 
 

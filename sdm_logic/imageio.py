@@ -68,8 +68,11 @@ class PlaneGeometry:
         object.__setattr__(self, "direction", np.asarray(self.direction, float).reshape(3, 3))
         object.__setattr__(self, "spacing", np.asarray(self.spacing, float).reshape(2))
         d = self.direction
-        if not np.allclose(d.T @ d, np.eye(3), atol=1e-6):
+        if not np.allclose(d.T @ d, np.eye(3), atol=1e-4):
             raise GeometryError("PlaneGeometry.direction must be orthonormal (an ITK direction).")
+        # files store directions in single precision: use the nearest orthonormal matrix
+        u, _, vt = np.linalg.svd(d)
+        object.__setattr__(self, "direction", u @ vt)
         if np.any(self.spacing <= 0) or self.thickness <= 0:
             raise GeometryError("PlaneGeometry spacing and thickness must be positive (mm).")
 
@@ -441,6 +444,11 @@ def load_study(
         )
     planes, frame_times = read_stack(sa, kind="SA")
     read_labels(labels, planes)
+    if not any(np.any(p.labels == MYOCARDIUM) for p in planes):
+        raise InputError(
+            f"{labels}: no myocardium (label {MYOCARDIUM}) in the ED label map; label the LV "
+            f"myocardium {MYOCARDIUM} and the blood pool {BLOOD_POOL} (ACDC convention)"
+        )
     for k, (img, lab) in enumerate(zip(la, la_labels, strict=True), start=1):
         la_planes, la_times = read_stack(img, kind="LA", name=f"LA{k}")
         if len(la_times) != len(frame_times):

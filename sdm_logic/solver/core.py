@@ -325,7 +325,7 @@ class SparseDeformableModel:
         used = norms > 0.5
         gram = np.einsum("mdi,mdj->mij", B, B)
         expect = np.einsum("mi,ij->mij", used.astype(float), np.eye(B.shape[2]))
-        if np.any(np.abs(norms[~used]) > 1e-12) or not np.allclose(gram, expect, atol=1e-8):
+        if np.any(np.abs(norms[~used]) > 1e-12) or not np.allclose(gram, expect, atol=1e-6):
             raise InputError(
                 "basis must hold orthonormal direction vectors per control point (zero "
                 "columns allowed as padding); orthonormalise it, e.g. with np.linalg.qr"

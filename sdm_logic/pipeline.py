@@ -1,0 +1,335 @@
+"""End-to-end analysis: cine study -> tag tracks -> meshless model -> motion -> strain.
+
+Every arrow of the data flow in ``ARCHITECTURE.md`` is one call here; the
+parameters travel in one :class:`SDMParameters`.  The sparse deformable model
+is factorized once per study and serves every frame (and every method, in
+:func:`compare_methods`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import pyvista as pv
+
+from .errors import CancelledError, InputError, ParameterError
+from .imageio import CineStudy
+from .model import MeshlessModel, build_model
+from .solver import METHODS, Fit, Method, SparseDeformableModel
+from .strain import Strain, StrainCurves, compute, curves
+from .tagging import ControlTracks, track_study
+from .vtkio import frame_grid, surface_series
+
+__all__ = [
+    "SDMParameters",
+    "AnalysisResult",
+    "Progress",
+    "analyze",
+    "compare_methods",
+    "control_observations",
+]
+
+Progress = Callable[[float, str], "bool | None"]
+"""Progress callback ``progress(fraction in [0, 1], message)``; returning False cancels."""
+
+
+@dataclass(frozen=True)
+class SDMParameters:
+    """All parameters of an analysis, with their defaults.
+
+    Attributes
+    ----------
+    method : {"ldm", "l1", "l1l2"}, default "l1l2"
+        Eq. 3, 4 or 5 of the paper.
+    lam : float, default 10.0
+        Stiffness weight ``lambda`` of the external energy.  The paper gives no
+        value; 10 is measured on the phantom (``benchmarks/bench_accuracy.py``):
+        at 1 the internal energy smooths the transmural gradient away (radial
+        strain) and SDM-L1+L2 takes true thickening for outliers, above ~30
+        the fit follows tracking noise and LDM's missing-data iterations slow.
+    gamma : float or None, default None
+        Sparsity weight of Eq. 5, mm; None = one tenth of the median neighbour
+        distance of the model (paper, Sec. 3.1).
+    group : bool, default False
+        Reject a control point's error as a whole (group sparsity).
+    neighbors : int, default 12
+        k of the symmetrised k-NN neighbour graph of the model.
+    spacing : float or None, default None
+        Model point spacing, mm; None = chosen from the image resolution.
+    reference_frame : int, default 0
+        Frame of the reference configuration for strain (end-diastole).
+    tracking : dict
+        Keyword options of :func:`sdm_logic.tagging.track_plane`.
+    """
+
+    method: Method = "l1l2"
+    lam: float = 10.0
+    gamma: float | None = None
+    group: bool = False
+    neighbors: int = 12
+    spacing: float | None = None
+    reference_frame: int = 0
+    tracking: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ParameterError(f"method must be one of {METHODS}, got {self.method!r}")
+        if not (np.isfinite(self.lam) and self.lam > 0):
+            raise ParameterError(f"lam must be > 0, got {self.lam}")
+        if self.gamma is not None and not (np.isfinite(self.gamma) and self.gamma >= 0):
+            raise ParameterError(f"gamma must be >= 0 mm or None, got {self.gamma}")
+        if self.spacing is not None and not self.spacing > 0:
+            raise ParameterError(f"spacing must be > 0 mm or None, got {self.spacing}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data view for ``summary.json``."""
+        return asdict(self)
+
+
+@dataclass
+class AnalysisResult:
+    """Everything an analysis produced.
+
+    Attributes
+    ----------
+    study : CineStudy
+        The input.
+    params : SDMParameters
+        Parameters used.
+    tracks : ControlTracks
+        All tracked control points (including those not used).
+    used : ndarray of shape (m_all,), bool
+        Tracks that entered the model (valid at end-diastole).
+    model : MeshlessModel
+        The ED meshless model; ``model.control_idx`` are the used tracks.
+    fit : Fit
+        Solver result: ``positions`` (F, n, 3) mm, ``outliers`` (F, m, k) mm.
+    strain : Strain
+        Strain of every model point in every frame.
+    curves : StrainCurves
+        Global, mid-ventricular and per-segment curves with peaks.
+    timings : dict of str to float
+        Seconds per stage.
+    notes : list of str
+        Caveats of this analysis (e.g. no long-axis planes).
+    """
+
+    study: CineStudy
+    params: SDMParameters
+    tracks: ControlTracks
+    used: np.ndarray
+    model: MeshlessModel
+    fit: Fit
+    strain: Strain
+    curves: StrainCurves
+    timings: dict[str, float]
+    notes: list[str]
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Model point positions per frame, (F, n, 3), mm."""
+        return self.fit.positions
+
+    @property
+    def frame_times(self) -> np.ndarray:
+        """Frame times, (F,), s."""
+        return self.study.frame_times
+
+    def outlier_magnitude(self) -> np.ndarray:
+        """Norm of each used control point's sparse error per frame, (F, m), mm."""
+        return np.linalg.norm(self.fit.outliers, axis=2)
+
+    def gross_errors(self) -> np.ndarray:
+        """Number of control points with a non-zero sparse error, per frame, (F,)."""
+        return (self.outlier_magnitude() > 0).sum(axis=1)
+
+    def frame_grids(self) -> list[pv.UnstructuredGrid]:
+        """One volumetric grid per frame with the strain point data (``vtkio.frame_grid``)."""
+        obs = self.tracks.positions[:, self.used]
+        valid = self.tracks.valid[:, self.used]
+        mags = self.outlier_magnitude()
+        return [
+            frame_grid(
+                self.model,
+                self.positions[f],
+                self.strain,
+                f,
+                observed=np.where(valid[f][:, None], obs[f], np.nan),
+                outlier_magnitude=mags[f],
+                time=float(self.frame_times[f]),
+            )
+            for f in range(self.study.n_frames)
+        ]
+
+    def surfaces(self) -> tuple[list[pv.PolyData], list[pv.PolyData]]:
+        """Endo- and epicardial surfaces per frame with interpolated strain."""
+        return tuple(
+            surface_series(
+                surf, self.model, self.positions, self.strain, frame_times=self.frame_times
+            )
+            for surf in (self.model.endo, self.model.epi)
+        )
+
+
+def _report(progress: Progress | None, fraction: float, message: str) -> None:
+    if progress is not None and progress(float(fraction), message) is False:
+        raise CancelledError(f"analysis cancelled at: {message}")
+
+
+def control_observations(
+    study: CineStudy, tracks: ControlTracks
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Observation bases of the tracks, and which tracks to use.
+
+    With long-axis planes the in-plane bases of the tracker are used as they
+    are.  Without them the through-plane (longitudinal) motion is unobserved;
+    it is then *inferred* as zero through-plane displacement of every SA
+    control point (the basis gains the plane normal), and a note says so.
+
+    Returns
+    -------
+    basis : ndarray of shape (m_all, 3, k)
+    used : ndarray of shape (m_all,), bool
+        Tracks valid at end-diastole.
+    notes : list of str
+    """
+    used = tracks.valid[0].copy()
+    basis = tracks.basis
+    notes: list[str] = []
+    if not study.la_planes:
+        normals = np.stack([study.planes[p].geometry.normal for p in tracks.plane])
+        basis = np.concatenate([basis, normals[:, :, None]], axis=2)
+        notes.append(
+            "no long-axis planes: through-plane motion is not observed and is inferred as "
+            "zero through-plane displacement of the SA control points; Ell, Erl and Ecl "
+            "are not measured"
+        )
+    return basis, used, notes
+
+
+def _check_study(study: CineStudy) -> None:
+    if not isinstance(study, CineStudy):
+        raise InputError(f"study must be a CineStudy, got {type(study).__name__}")
+    if not study.sa_planes:
+        raise InputError(f"study {study.name}: needs short-axis planes")
+    missing = [p.name for p in study.planes if p.labels is None]
+    if missing:
+        raise InputError(f"study {study.name}: planes {missing} have no ED label map")
+
+
+def _prepare(
+    study: CineStudy, params: SDMParameters, progress: Progress | None, timings: dict
+) -> tuple[ControlTracks, np.ndarray, np.ndarray, MeshlessModel, list[str]]:
+    _check_study(study)
+    _report(progress, 0.0, "tracking tags")
+    t0 = time.perf_counter()
+    tracks = track_study(study, **params.tracking)
+    timings["tracking"] = time.perf_counter() - t0
+    basis, used, notes = control_observations(study, tracks)
+    _report(progress, 0.5, "building the meshless model")
+    t0 = time.perf_counter()
+    model = build_model(
+        study,
+        control_points=tracks.ed_positions[used],
+        spacing=params.spacing,
+        neighbors=params.neighbors,
+    )
+    timings["model"] = time.perf_counter() - t0
+    return tracks, basis, used, model, notes
+
+
+def _fit(
+    sdm: SparseDeformableModel,
+    system,
+    model: MeshlessModel,
+    tracks: ControlTracks,
+    used: np.ndarray,
+    params: SDMParameters,
+) -> Fit:
+    valid = tracks.valid[:, used]
+    targets = np.where(valid[:, :, None], tracks.positions[:, used], np.nan)
+    return sdm.fit(
+        model.control_idx,
+        targets,
+        method=params.method,
+        lam=params.lam,
+        gamma=params.gamma,
+        group=params.group,
+        valid=valid,
+        system=system,
+    )
+
+
+def compare_methods(
+    study: CineStudy,
+    params: SDMParameters | None = None,
+    *,
+    methods: tuple[str, ...] = METHODS,
+    progress: Progress | None = None,
+) -> dict[str, AnalysisResult]:
+    """Analyse one study with several methods sharing tracks, model and factorization.
+
+    Returns
+    -------
+    dict of method name to AnalysisResult
+    """
+    params = params or SDMParameters()
+    timings: dict[str, float] = {}
+    tracks, basis, used, model, notes = _prepare(study, params, progress, timings)
+    _report(progress, 0.6, "factorizing the sparse deformable model")
+    t0 = time.perf_counter()
+    sdm = SparseDeformableModel(model.points, graph=model.graph)
+    system = sdm.system(model.control_idx, lam=params.lam, basis=basis[used])
+    timings["factorization"] = time.perf_counter() - t0
+    results = {}
+    for k, method in enumerate(methods):
+        _report(progress, 0.65 + 0.3 * k / len(methods), f"deforming the model ({method})")
+        p = replace(params, method=method)
+        t0 = time.perf_counter()
+        fit = _fit(sdm, system, model, tracks, used, p)
+        t_fit = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        strain = compute(
+            model, fit.positions, reference=p.reference_frame, rv_insertion=study.rv_insertion
+        )
+        crv = curves(strain, frame_times=study.frame_times)
+        t_strain = time.perf_counter() - t0
+        results[method] = AnalysisResult(
+            study, p, tracks, used, model, fit, strain, crv,
+            {**timings, "motion": t_fit, "strain": t_strain}, list(notes),
+        )
+    _report(progress, 1.0, "done")
+    return results
+
+
+def analyze(
+    study: CineStudy, params: SDMParameters | None = None, *, progress: Progress | None = None
+) -> AnalysisResult:
+    """Full analysis of one cine study.
+
+    Parameters
+    ----------
+    study : CineStudy
+        SA planes (and optional LA planes) with ED label maps.
+    params : SDMParameters, optional
+        Defaults: SDM-L1+L2, ``lam = 1``, default ``gamma``.
+    progress : callable, optional
+        ``progress(fraction, message)``; returning False cancels the analysis
+        (:class:`~sdm_logic.errors.CancelledError`).
+
+    Returns
+    -------
+    AnalysisResult
+
+    References
+    ----------
+    Yu et al., IPMI 2013, Sec. 2.3 (the system) and Sec. 3.2 (strain).
+    """
+    params = params or SDMParameters()
+    return compare_methods(study, params, methods=(params.method,), progress=progress)[
+        params.method
+    ]

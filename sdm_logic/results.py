@@ -1,0 +1,112 @@
+"""Write an analysis into an output folder, atomically.
+
+Layout of the folder (``sdm run`` and each study of ``sdm demo``)::
+
+    mesh/frame.pvd, mesh/frame_000.vtu ...   volumetric grids with strain point data
+    endo/endo.pvd, epi/epi.pvd (+ .vtp)      surfaces with interpolated strain
+    strain_curves.csv                        frame, time_s, segment, component, value
+    summary.json                             parameters, peaks, timing, gross errors
+    strain_curves.png, bullseye.png, render_es.png
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .pipeline import AnalysisResult
+from .report import (
+    end_systolic_frame,
+    peak_summary,
+    plot_bullseye,
+    plot_strain_curves,
+    render_strain,
+    write_curves_csv,
+    write_summary,
+)
+from .strain import StrainCurves
+from .vtkio import atomic_output_dir, write_series
+
+__all__ = ["summary_of", "write_result", "write_result_into"]
+
+
+def summary_of(result: AnalysisResult) -> dict[str, Any]:
+    """The ``summary.json`` content of one analysis."""
+    fit = result.fit
+    return {
+        "study": result.study.name,
+        "method": result.params.method,
+        "parameters": result.params.to_dict(),
+        "gamma_used_mm": None if np.isnan(fit.gamma) else float(fit.gamma),
+        "frames": int(result.study.n_frames),
+        "frame_times_s": result.frame_times.tolist(),
+        "planes": [p.name for p in result.study.planes],
+        "model_points": int(len(result.model.points)),
+        "control_points": int(result.used.sum()),
+        "tracked_points": int(len(result.used)),
+        "invalid_observations": int((~result.tracks.valid[:, result.used]).sum()),
+        "gross_errors_per_frame": result.gross_errors().tolist(),
+        "solver": {"iterations": int(fit.n_iter), "converged": bool(fit.converged)},
+        "end_systolic_frame": int(end_systolic_frame(result.curves)),
+        "peaks": peak_summary(result.curves),
+        "timing_s": {k: round(v, 3) for k, v in result.timings.items()},
+        "notes": result.notes,
+    }
+
+
+def write_result_into(
+    folder: str | os.PathLike,
+    result: AnalysisResult,
+    *,
+    compare: Mapping[str, StrainCurves] | None = None,
+    truth: StrainCurves | None = None,
+    extra_summary: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write all outputs of one analysis into an existing, empty folder.
+
+    Parameters
+    ----------
+    folder : path
+        Destination (must exist).
+    result : AnalysisResult
+    compare : mapping of method name to StrainCurves, optional
+        Curves of other methods drawn with this one in ``strain_curves.png``.
+    truth : StrainCurves, optional
+        Ground-truth curves, drawn dashed.
+    extra_summary : mapping, optional
+        Added to ``summary.json``.
+    """
+    out = Path(folder)
+    grids = result.frame_grids()
+    for sub, datasets in (("mesh", grids), *zip(("endo", "epi"), result.surfaces(), strict=True)):
+        (out / sub).mkdir()
+        name = "frame" if sub == "mesh" else sub
+        write_series(out / sub, datasets, result.frame_times, name=name)
+    write_curves_csv(out / "strain_curves.csv", result.curves)
+    methods = dict(compare or {})
+    methods.setdefault(result.params.method, result.curves)
+    plot_strain_curves(
+        out / "strain_curves.png", methods, truth=truth, title=f"Strain: {result.study.name}"
+    )
+    plot_bullseye(out / "bullseye.png", result.curves)
+    es = end_systolic_frame(result.curves)
+    render_strain(out / "render_es.png", grids[es], long_axis=result.model.long_axis)
+    write_summary(out / "summary.json", {**summary_of(result), **(extra_summary or {})})
+    return out
+
+
+def write_result(
+    dest: str | os.PathLike, result: AnalysisResult, *, force: bool = False, **kwargs: Any
+) -> Path:
+    """Write all outputs of one analysis to ``dest`` atomically (see module docstring).
+
+    ``kwargs`` go to :func:`write_result_into`.  An existing non-empty ``dest``
+    needs ``force``; a failure leaves no half-written folder.
+    """
+    with atomic_output_dir(dest, force=force) as tmp:
+        write_result_into(tmp, result, **kwargs)
+    return Path(dest)

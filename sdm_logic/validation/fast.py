@@ -1,0 +1,129 @@
+"""Fast path of the validation: the solver's problems, solved faster for many samples.
+
+Kept apart from the solver on purpose: both pieces compute exactly what
+:meth:`~sdm_logic.solver.SparseDeformableModel.fit` computes (tested against
+it in ``tests/test_validation.py``) and exist only because Fig. 2 needs
+thousands of samples per setting.
+
+- :class:`FullObservation` skips the scatter/gather of partial observations
+  when every control point is observed along x, y and z (about 2/3 of the time
+  of one iteration at 1000 samples).
+- :func:`fista_l1l2` solves Eq. 5 by accelerated proximal gradient (FISTA with
+  adaptive restart) instead of the plain alternation of Eq. 6-8.  Its step is
+  the paper's alternation step; the momentum changes only how fast the unique
+  minimiser is reached, which matters for small ``gamma`` where the plain
+  scheme needs thousands of iterations.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..solver import NormalSystem
+from ..solver.iterations import shrink
+
+__all__ = ["FullObservation", "fista_l1l2"]
+
+
+class FullObservation:
+    """:class:`NormalSystem` view for control points observed along x, y and z.
+
+    The observation vectors are then the control displacements in (point,
+    axis) order, so ``predict`` and ``displacements`` are plain products with
+    the dense responses ``G_c`` and ``G``.  Every other attribute is the
+    wrapped system's.
+    """
+
+    def __init__(self, system: NormalSystem) -> None:
+        full = np.tile(np.eye(3), (system.m, 1))
+        if system.partial or system.Gc is None or not np.array_equal(system.directions, full):
+            raise ParameterError("FullObservation needs a dense, fully observed NormalSystem")
+        self._system = system
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._system, name)
+
+    def predict(self, S: np.ndarray) -> np.ndarray:
+        """Model observations (3m, r) for observation vectors ``S`` (3m, r)."""
+        m, r = self._system.m, S.shape[1]
+        return (self._system.Gc @ S.reshape(m, 3 * r)).reshape(3 * m, r)
+
+    def displacements(self, S: np.ndarray) -> np.ndarray:
+        """Displacements of all points (r, n, 3), mm."""
+        sys_, r = self._system, S.shape[1]
+        X = sys_.G @ S.reshape(sys_.m, 3 * r)
+        return np.moveaxis(X.reshape(sys_.n, 3, r), 2, 0)
+
+
+def fista_l1l2(
+    system: FullObservation | NormalSystem,
+    points: np.ndarray,
+    targets: np.ndarray,
+    gamma: float,
+    *,
+    tol: float,
+    max_iter: int,
+) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    """Positions minimising Eq. 5 for many samples, by FISTA with adaptive restart.
+
+    Eliminating ``T`` leaves ``lam [(y + e)^T (I - H) (y + e) + gamma |e|_1]``
+    in the outlier vector ``e`` (``H = G_c``); its proximal-gradient step with
+    step ``1 / (2 lam)`` is the alternation of Eq. 6-8,
+    ``e <- shrink(H (y + e) - y, gamma / 2)``.  FISTA takes that step from an
+    extrapolated point and restarts the momentum of a sample whenever it points
+    uphill (O'Donoghue and Candes 2015).  Stops when every sample's step is
+    below ``1e-2 tol sqrt(3m) max|y|``, the rule the solver's ADMM uses.
+
+    Parameters
+    ----------
+    system : FullObservation or NormalSystem
+        Factorized system of a fully observed control set.
+    points : ndarray of shape (n, 3)
+        Reference positions, mm.
+    targets : ndarray of shape (S, m, 3)
+        Observed control positions, mm.
+    gamma : float
+        Sparsity weight, mm (> 0).
+    tol : float
+        Relative tolerance.
+    max_iter : int
+        Iteration cap.
+
+    Returns
+    -------
+    positions : ndarray of shape (S, n, 3)
+        Deformed positions, mm.
+    outliers : ndarray of shape (S, m, 3)
+        Sparse gross-error estimate ``e``, mm (as :attr:`Fit.outliers`).
+    n_iter : int
+        Iterations run.
+    converged : bool
+        Whether every sample met the stopping rule.
+
+    References
+    ----------
+    Yu et al., IPMI 2013, Eq. 5-8; Beck and Teboulle, SIAM J. Imaging Sci. 2009.
+    """
+    disp = np.asarray(targets, dtype=float) - points[system.control_idx]
+    Y = np.ascontiguousarray(np.transpose(disp, (1, 2, 0)).reshape(-1, len(disp)))
+    limit = 1e-2 * tol * np.sqrt(Y.shape[0]) * np.maximum(np.abs(Y).max(axis=0), 1e-12)
+    e = np.zeros_like(Y)
+    w = e
+    t = np.ones(Y.shape[1])
+    converged, n_iter = False, 0
+    for n_iter in range(1, max_iter + 1):  # noqa: B007 (n_iter is returned)
+        e_new = shrink(system.predict(Y + w) - Y, gamma / 2, None)
+        step = e_new - w
+        if np.all(np.linalg.norm(step, axis=0) <= limit):
+            e, converged = e_new, True
+            break
+        uphill = np.einsum("qr,qr->r", step, e_new - e) < 0
+        t_new = np.where(uphill, 1.0, (1 + np.sqrt(1 + 4 * t**2)) / 2)
+        beta = np.where(uphill, 0.0, (t - 1) / t_new)
+        w = e_new + beta * (e_new - e)
+        e, t = e_new, t_new
+    outliers = np.transpose(e.reshape(-1, 3, e.shape[1]), (2, 0, 1))
+    return points + system.displacements(Y + e), outliers, n_iter, converged
