@@ -107,7 +107,7 @@ class SDMParameterNode:
     longAxis2: vtkMRMLSequenceNode
     longAxis2Labels: LabelsNode
     method: Annotated[str, Choice(list(METHODS))] = "l1l2"
-    lam: Annotated[float, WithinRange(0.01, 100.0)] = 1.0
+    lam: Annotated[float, WithinRange(0.01, 100.0)] = 10.0
     gamma: Annotated[float, WithinRange(0.0, 100.0)] = 0.0
     frameInterval: Annotated[float, WithinRange(0.0, 10.0)] = 0.0
     neighbors: Annotated[int, WithinRange(4, 64)] = 12
@@ -263,7 +263,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
     Example::
 
         logic = slicer.util.getModuleLogic("SDM")
-        out = logic.run(getNode("cine"), getNode("labels"), method="l1l2", lam=1.0)
+        out = logic.run(getNode("cine"), getNode("labels"), method="l1l2", lam=10.0)
     """
 
     REQUESTER = "SDM"
@@ -388,7 +388,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
             blood_pool_label=bloodPoolLabel,
         )
 
-    def run(self, cineSequence, labels, *, longAxis=(), rvInsertion=None, method="l1l2", lam=1.0,
+    def run(self, cineSequence, labels, *, longAxis=(), rvInsertion=None, method="l1l2", lam=10.0,
             gamma=None, frameInterval=None, neighbors=12, spacing=None, groupSparsity=False,
             myocardiumLabel=2, bloodPoolLabel=3, component="Ecc", name=None, progress=None):
         """Analyse a tagged cine and add the results to the scene.
