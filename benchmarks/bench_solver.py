@@ -82,9 +82,7 @@ def run_ours(sdm, idx, targets, lam, gamma, tol):
     t1 = time.perf_counter()
     fit = sdm.fit(idx, targets, method="l1l2", lam=lam, gamma=gamma, system=system, tol=tol)
     t2 = time.perf_counter()
-    Y = np.einsum(
-        "fqd,qd->qf", (targets - sdm.points[idx])[:, system.obs_point], system.directions
-    )
+    Y = np.einsum("fqd,qd->qf", (targets - sdm.points[idx])[:, system.obs_point], system.directions)
     S = Y + fit.outliers.reshape(len(targets), -1).T
     T = system.transforms(S) + identity_T(sdm)[None]
     return (t1 - t0, t2 - t1, fit.n_iter, T)
@@ -119,8 +117,14 @@ def run_least_squares(sdm, idx, target, lam, gamma, max_nfev):
 
     t0 = time.perf_counter()
     res = least_squares(
-        fun, identity_T(sdm).ravel(), jac=lambda x: J, loss="huber",
-        f_scale=np.sqrt(lam) * gamma / 2, tr_solver="lsmr", max_nfev=max_nfev, method="trf",
+        fun,
+        identity_T(sdm).ravel(),
+        jac=lambda x: J,
+        loss="huber",
+        f_scale=np.sqrt(lam) * gamma / 2,
+        tr_solver="lsmr",
+        max_nfev=max_nfev,
+        method="trf",
     )
     return time.perf_counter() - t0, res.x.reshape(n4, 3)
 
@@ -146,7 +150,9 @@ def main() -> None:
             fac = np.median([r[0] for r in runs])
             it = np.median([r[1] for r in runs])
             nit = runs[0][2]
-            ours_obj = [objective(sdm, idx, runs[0][3][f], tg[f], lam, gamma) for f in range(len(tg))]
+            ours_obj = [
+                objective(sdm, idx, runs[0][3][f], tg[f], lam, gamma) for f in range(len(tg))
+            ]
             print(
                 f"ours [{label}]: factor+responses {fac:.3f} s, iterations {it:.3f} s "
                 f"({nit} iterations, {it / nit * 1e3:.1f} ms each), total {fac + it:.3f} s"
@@ -181,7 +187,9 @@ def main() -> None:
                 for f in range(k):
                     t, T = run_cvxpy(sdm, idx, tg[f], lam, gamma, fastest)
                     times.append(t)
-                    rel.append((objective(sdm, idx, T, tg[f], lam, gamma) - ours_obj[f]) / ours_obj[f])
+                    rel.append(
+                        (objective(sdm, idx, T, tg[f], lam, gamma) - ours_obj[f]) / ours_obj[f]
+                    )
                 seq = float(np.sum(times)) if k == len(tg) else float(np.median(times)) * len(tg)
                 how = "measured" if k == len(tg) else f"median of {k} frames x {len(tg)}"
                 print(

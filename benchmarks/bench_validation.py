@@ -20,7 +20,7 @@ import numpy as np
 
 from sdm_logic.solver import SparseDeformableModel
 from sdm_logic.validation import ValidationSettings, run_validation, synthetic_lv
-from sdm_logic.validation.fast import FullObservation, fista_l1l2
+from sdm_logic.validation.fast import fista_l1l2
 from sdm_logic.validation.output import write_validation
 from sdm_logic.validation.synthetic import Perturbation, _draw
 
@@ -57,20 +57,20 @@ def fast_vs_fit(samples: int, repeats: int) -> None:
     )
     draws = _draw(lv, samples, 10, d, Perturbation(), np.random.SeedSequence(0))
     tgt = draws.targets(lv.control_idx, 0.1 * d, 10)
-    fast = FullObservation(system)
     S = np.random.default_rng(0).normal(size=(3 * len(lv.control_idx), samples))
-    for name, sys_ in (("general", system), ("full-observation", fast)):
-        ts = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            sys_.predict(S)
-            ts.append(time.perf_counter() - t)
-        print(f"predict, {name:16s}: median {statistics.median(ts) * 1e3:.1f} ms per iteration")
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        system.predict(S)
+        ts.append(time.perf_counter() - t)
+    print(f"predict: median {statistics.median(ts) * 1e3:.1f} ms per iteration")
     t = time.perf_counter()
-    fit = sdm.fit(lv.control_idx, tgt, method="l1l2", gamma=g, system=fast, tol=1e-4, max_iter=5000)
+    fit = sdm.fit(
+        lv.control_idx, tgt, method="l1l2", gamma=g, system=system, tol=1e-4, max_iter=5000
+    )
     t_fit = time.perf_counter() - t
     t = time.perf_counter()
-    _, _, n_fista, _ = fista_l1l2(fast, sdm.points, tgt, g, tol=1e-4, max_iter=5000)
+    _, _, n_fista, _ = fista_l1l2(system, sdm.points, tgt, g, tol=1e-4, max_iter=5000)
     t_fista = time.perf_counter() - t
     print(
         f"L1+L2 at gamma = {g:.4f} mm, {samples} samples: fit (alternation) "

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .phantom import Phantom, PhantomParameters, simulate
 from .pipeline import AnalysisResult, Progress, SDMParameters, compare_methods
@@ -108,7 +109,9 @@ def _run_variant(k: int, seed: int, params: SDMParameters) -> tuple[Phantom, dic
 
 
 def _variant_scores(args: tuple[int, int, SDMParameters]) -> dict[str, dict[str, float]]:
-    return _run_variant(*args)[2]["scores"]
+    # one BLAS thread per process: the variants already occupy every core
+    with threadpool_limits(1):
+        return _run_variant(*args)[2]["scores"]
 
 
 def _table(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
@@ -169,7 +172,8 @@ def run_demo(
     with atomic_output_dir(out, force=force) as tmp:
         with ProcessPoolExecutor(max_workers=max(1, workers - 1)) as pool:
             futures = pool.map(_variant_scores, others) if others else iter(())
-            phantom, results, extra = _run_variant(0, seed, params)
+            with threadpool_limits(1 if others else None):
+                phantom, results, extra = _run_variant(0, seed, params)
             if progress is not None:
                 progress(0.5, "default phantom analysed; waiting for the variants")
             all_scores = [extra["scores"], *futures]

@@ -308,3 +308,14 @@ def test_missing_observations_equal_dropping_them(rng, method):
     # the same position tolerance as against the convex solver (acceptance 2)
     assert np.abs(a.positions - b.positions).max() < 1e-4
     assert np.isclose(a.energy[-1], b.energy[-1], rtol=1e-6)
+
+
+def test_axis_aligned_fast_path_equals_general_observations(problem, rng):
+    """Full observation (reshape path) equals the same directions given as a basis."""
+    pts, idx = problem
+    sdm = SparseDeformableModel(pts)
+    full = sdm.system(idx, dense=True)
+    general = sdm.system(idx, basis=np.tile(np.eye(3), (len(idx), 1, 1)), dense=True)
+    S = rng.normal(size=(3 * len(idx), 4))
+    assert np.abs(full.predict(S) - general.predict(S)).max() < 1e-12
+    assert np.abs(full.displacements(S) - general.displacements(S)).max() < 1e-12

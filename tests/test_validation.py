@@ -20,7 +20,7 @@ from sdm_logic.validation import (
     synthetic_lv,
     write_validation,
 )
-from sdm_logic.validation.fast import FullObservation, fista_l1l2
+from sdm_logic.validation.fast import fista_l1l2
 from sdm_logic.validation.synthetic import _draw
 
 FINDINGS_SAMPLES = 20
@@ -138,21 +138,14 @@ def small():
     return lv, sdm, system, draws.targets(lv.control_idx, 0.1 * d, 8)
 
 
-def test_full_observation_operators_equal_the_general_ones(small, rng):
-    lv, _, system, _ = small
-    fast = FullObservation(system)
-    S = rng.normal(size=(3 * len(lv.control_idx), 5))
-    np.testing.assert_allclose(fast.predict(S), system.predict(S), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(fast.displacements(S), system.displacements(S), rtol=0, atol=1e-12)
-
-
 @pytest.mark.parametrize("factor", [0.03, 0.3, 3.0, 30.0], ids=lambda f: f"gamma_x{f}")
 def test_fista_reaches_the_minimiser_of_fit(small, factor):
     """Same positions and Eq. 5 objective as the solver's alternation run to 1e-10."""
     lv, sdm, system, targets = small
     gamma = factor * sdm.default_gamma()
-    fast = FullObservation(system)
-    pos, out, _, converged = fista_l1l2(fast, sdm.points, targets, gamma, tol=1e-7, max_iter=20000)
+    pos, out, _, converged = fista_l1l2(
+        system, sdm.points, targets, gamma, tol=1e-7, max_iter=20000
+    )
     ref = sdm.fit(
         lv.control_idx,
         targets,
@@ -173,14 +166,6 @@ def test_fista_reaches_the_minimiser_of_fit(small, factor):
         )
 
     assert objective(out) == pytest.approx(objective(ref.outliers), rel=1e-8)
-
-
-def test_full_observation_refuses_partial_systems(small):
-    lv, sdm, _, _ = small
-    basis = np.repeat(np.eye(3)[None, :, :2], len(lv.control_idx), axis=0)
-    basis[::2] = np.eye(3)[:, [0, 2]]  # alternate observed planes keep the motion determined
-    with pytest.raises(ParameterError, match="fully observed"):
-        FullObservation(sdm.system(lv.control_idx, basis=basis))
 
 
 # --------------------------------------------------------------------------- findings of Fig. 2

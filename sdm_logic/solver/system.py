@@ -169,6 +169,10 @@ class NormalSystem:
         self.obs_point = obs_c  # (q,) control number of each observation, sorted
         self.directions = basis[obs_c, :, obs_slot]  # (q, 3)
         self.q = len(obs_c)
+        # observation vectors are then plain (point, axis) displacements: no scatter/gather
+        self._axis_aligned = self.q == 3 * m and np.array_equal(
+            self.directions, np.tile(np.eye(3), (m, 1))
+        )
         self.D = build_D(vh)
         self.Dc = build_D(vh, control_idx)
         A = (K.T @ K + lam * (self.Dc.T @ self.Dc)).tocsr()
@@ -186,7 +190,8 @@ class NormalSystem:
         self.G: np.ndarray | None = None
         if dense:
             self._form_responses()
-        if self.partial:
+        self._unseen = bool(np.any(self.mask.sum(axis=1) < 3))
+        if self._unseen:
             self._prepare_unseen(basis)
 
     def _solve(self, b: np.ndarray) -> np.ndarray:
@@ -235,10 +240,13 @@ class NormalSystem:
     def _full_targets(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Full 3D control targets ``u`` (m, 3, r) and their response ``H u``."""
         r = S.shape[1]
-        u = np.zeros((self.m, 3, r))
-        np.add.at(u, self.obs_point, self.directions[:, :, None] * S[:, None, :])
+        if self._axis_aligned:
+            u = S.reshape(self.m, 3, r)
+        else:
+            u = np.zeros((self.m, 3, r))
+            np.add.at(u, self.obs_point, self.directions[:, :, None] * S[:, None, :])
         Hu = self._respond(u)
-        if self.partial:
+        if self._unseen:
             resid = u - Hu
             rhs = -np.einsum("pd,pdr->pr", self._un_dirs, resid[self._un_point])
             w = la.cho_solve(self._M, rhs)
@@ -251,6 +259,8 @@ class NormalSystem:
     def predict(self, S: np.ndarray) -> np.ndarray:
         """Model observations, (q, r), for observed displacement vectors ``S`` (q, r)."""
         _, Hu = self._full_targets(S)
+        if self._axis_aligned:
+            return Hu.reshape(self.q, -1)
         return np.einsum("qd,qdr->qr", self.directions, Hu[self.obs_point])
 
     def displacements(self, S: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..solver import METHODS, SparseDeformableModel
-from .fast import FullObservation, fista_l1l2
+from .fast import fista_l1l2
 from .synthetic import LVShape, Perturbation, SyntheticLV, _draw, _Draws, synthetic_lv
 
 __all__ = ["ValidationSettings", "Experiment", "ValidationResult", "run_validation"]
@@ -323,7 +323,7 @@ def run_validation(
 
         bar = tqdm(total=_n_fits(s), desc="validate", unit="fit")
     try:
-        runner = _Runner(sdm, lv, FullObservation(sdm.system(lv.control_idx, lam=s.lam)), s, bar)
+        runner = _Runner(sdm, lv, sdm.system(lv.control_idx, lam=s.lam, dense=True), s, bar)
         seeds = np.random.SeedSequence(s.seed).spawn(3)
         draw = [
             _draw(lv, s.samples, k, d, s.perturbation, sd)

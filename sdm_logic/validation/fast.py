@@ -1,13 +1,10 @@
-"""Fast path of the validation: the solver's problems, solved faster for many samples.
+"""Fast path of the validation: SDM-L1+L2 solved faster for many samples.
 
-Kept apart from the solver on purpose: both pieces compute exactly what
+Kept apart from the solver on purpose: it computes exactly what
 :meth:`~sdm_logic.solver.SparseDeformableModel.fit` computes (tested against
-it in ``tests/test_validation.py``) and exist only because Fig. 2 needs
+it in ``tests/test_validation.py``) and exists only because Fig. 2 needs
 thousands of samples per setting.
 
-- :class:`FullObservation` skips the scatter/gather of partial observations
-  when every control point is observed along x, y and z (about 2/3 of the time
-  of one iteration at 1000 samples).
 - :func:`fista_l1l2` solves Eq. 5 by accelerated proximal gradient (FISTA with
   adaptive restart) instead of the plain alternation of Eq. 6-8.  Its step is
   the paper's alternation step; the momentum changes only how fast the unique
@@ -17,49 +14,16 @@ thousands of samples per setting.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from ..errors import ParameterError
 from ..solver import NormalSystem
 from ..solver.iterations import shrink
 
-__all__ = ["FullObservation", "fista_l1l2"]
-
-
-class FullObservation:
-    """:class:`NormalSystem` view for control points observed along x, y and z.
-
-    The observation vectors are then the control displacements in (point,
-    axis) order, so ``predict`` and ``displacements`` are plain products with
-    the dense responses ``G_c`` and ``G``.  Every other attribute is the
-    wrapped system's.
-    """
-
-    def __init__(self, system: NormalSystem) -> None:
-        full = np.tile(np.eye(3), (system.m, 1))
-        if system.partial or system.Gc is None or not np.array_equal(system.directions, full):
-            raise ParameterError("FullObservation needs a dense, fully observed NormalSystem")
-        self._system = system
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._system, name)
-
-    def predict(self, S: np.ndarray) -> np.ndarray:
-        """Model observations (3m, r) for observation vectors ``S`` (3m, r)."""
-        m, r = self._system.m, S.shape[1]
-        return (self._system.Gc @ S.reshape(m, 3 * r)).reshape(3 * m, r)
-
-    def displacements(self, S: np.ndarray) -> np.ndarray:
-        """Displacements of all points (r, n, 3), mm."""
-        sys_, r = self._system, S.shape[1]
-        X = sys_.G @ S.reshape(sys_.m, 3 * r)
-        return np.moveaxis(X.reshape(sys_.n, 3, r), 2, 0)
+__all__ = ["fista_l1l2"]
 
 
 def fista_l1l2(
-    system: FullObservation | NormalSystem,
+    system: NormalSystem,
     points: np.ndarray,
     targets: np.ndarray,
     gamma: float,
@@ -79,7 +43,7 @@ def fista_l1l2(
 
     Parameters
     ----------
-    system : FullObservation or NormalSystem
+    system : NormalSystem
         Factorized system of a fully observed control set.
     points : ndarray of shape (n, 3)
         Reference positions, mm.
