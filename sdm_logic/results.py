@@ -82,7 +82,8 @@ def write_result_into(
     """
     out = Path(folder)
     grids = result.frame_grids()
-    for sub, datasets in (("mesh", grids), *zip(("endo", "epi"), result.surfaces(), strict=True)):
+    endo, epi = result.surfaces()
+    for sub, datasets in (("mesh", grids), ("endo", endo), ("epi", epi)):
         (out / sub).mkdir()
         name = "frame" if sub == "mesh" else sub
         write_series(out / sub, datasets, result.frame_times, name=name)
@@ -94,7 +95,8 @@ def write_result_into(
     )
     plot_bullseye(out / "bullseye.png", result.curves)
     es = end_systolic_frame(result.curves)
-    render_strain(out / "render_es.png", grids[es], long_axis=result.model.long_axis)
+    # both surfaces: the cut-open view shows the endocardium inside the epicardium (Fig. 4)
+    render_strain(out / "render_es.png", endo[es].merge(epi[es]), long_axis=result.model.long_axis)
     write_summary(out / "summary.json", {**summary_of(result), **(extra_summary or {})})
     return out
 
