@@ -71,9 +71,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _solver_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=["ldm", "l1", "l1l2"], default="l1l2")
-    p.add_argument("--lam", type=float, default=1.0, help="stiffness weight lambda (default 1)")
+    p.add_argument(
+        "--lam", type=float, default=None, help="stiffness weight lambda (default 10, see README)"
+    )
     p.add_argument("--gamma", type=float, default=None, help="sparsity weight gamma, mm")
     p.add_argument("--group", action="store_true", help="group sparsity per control point")
+
+
+def _parameters(args: argparse.Namespace):
+    """SDMParameters from the solver options; unset options keep the documented defaults."""
+    from .pipeline import SDMParameters
+
+    given = {"method": args.method, "lam": args.lam, "gamma": args.gamma, "group": args.group}
+    return SDMParameters(**{k: v for k, v in given.items() if v is not None})
 
 
 def _progress_bar(desc: str):
@@ -95,7 +105,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from .errors import InputError
     from .imageio import load_study
-    from .pipeline import SDMParameters, analyze
+    from .pipeline import analyze
     from .results import write_result_into
     from .vtkio import atomic_output_dir
 
@@ -107,7 +117,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             rv = np.array([])
         if rv.shape != (3,):
             raise InputError(f"--rv-insertion must be x,y,z in mm, got {args.rv_insertion!r}")
-    params = SDMParameters(method=args.method, lam=args.lam, gamma=args.gamma, group=args.group)
+    params = _parameters(args)
     with atomic_output_dir(args.out, force=args.force) as tmp:
         study = load_study(
             args.sa, args.labels, la=tuple(args.la), la_labels=tuple(args.la_labels),
@@ -186,9 +196,8 @@ def _phantom_cohort(args: argparse.Namespace) -> int:
 def _cmd_batch(args: argparse.Namespace) -> int:
     """``sdm batch``: every study of a cohort table on dask.distributed, then aggregation."""
     from .batch import run_batch
-    from .pipeline import SDMParameters
 
-    params = SDMParameters(method=args.method, lam=args.lam, gamma=args.gamma, group=args.group)
+    params = _parameters(args)
     report = run_batch(args.cohort, args.out, params, scheduler=args.scheduler,
                        workers=args.workers, progress=True)
     print(f"sdm batch: {len(report.analysed)} analysed, {len(report.skipped)} already complete, "

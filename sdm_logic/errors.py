@@ -17,6 +17,7 @@ __all__ = [
     "TrackingError",
     "OutputError",
     "CancelledError",
+    "DependencyError",
 ]
 
 
@@ -54,3 +55,7 @@ class OutputError(SDMError):
 
 class CancelledError(SDMError):
     """The user cancelled a running analysis through its progress callback."""
+
+
+class DependencyError(SDMError):
+    """An optional dependency of a feature is not installed (the message says how to install it)."""

@@ -16,6 +16,7 @@ a stack with one slice.  Label maps are 3D images on the same spatial grid.
 
 from __future__ import annotations
 
+import gzip
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +34,7 @@ __all__ = [
     "write_stack",
     "write_labels",
     "load_study",
+    "check_whole",
 ]
 
 MYOCARDIUM = 2
@@ -207,6 +209,7 @@ def _read_image(path: str | Path) -> sitk.Image:
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: file or folder does not exist")
+    check_whole(path)
     try:
         if path.is_dir():
             return _read_dicom_series(path)
@@ -214,6 +217,31 @@ def _read_image(path: str | Path) -> sitk.Image:
     except RuntimeError as exc:  # SimpleITK raises RuntimeError on unreadable files
         first = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
         raise InputError(f"{path}: cannot read image ({first})") from None
+
+
+def check_whole(path: str | Path, *, chunk: int = 1 << 22) -> None:
+    """Raise if a gzip-compressed input (``.nii.gz`` ...) is truncated or corrupt.
+
+    SimpleITK reads a truncated ``.nii.gz`` without an error, padding the
+    missing voxels with zeros; decompressing the whole stream (CRC and length
+    checked) finds it.  Other files pass unchanged.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the problem.
+    """
+    path = Path(path)
+    if not (path.is_file() and path.name.lower().endswith(".gz")):
+        return
+    try:
+        with gzip.open(path, "rb") as fh:
+            while fh.read(chunk):
+                pass
+    except (OSError, EOFError) as exc:
+        raise InputError(
+            f"{path}: corrupt or truncated gzip file ({exc}); copy or export it again"
+        ) from None
 
 
 def _read_dicom_series(folder: Path) -> sitk.Image:
