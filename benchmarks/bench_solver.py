@@ -136,16 +136,26 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--anchor-frames", type=int, default=None)
     ap.add_argument("--tol", type=float, default=1e-9)
+    ap.add_argument(
+        "--solvers",
+        nargs="+",
+        default=["SCS", "CLARABEL", "OSQP"],
+        help="cvxpy solvers to run (default: all installed of SCS, CLARABEL, OSQP)",
+    )
+    ap.add_argument("--one-frame", action="store_true", help="skip the sequence comparison")
     args = ap.parse_args()
     import cvxpy as cp
 
-    solvers = [s for s in ("SCS", "CLARABEL", "OSQP") if s in cp.installed_solvers()]
+    solvers = [s for s in args.solvers if s in cp.installed_solvers()]
     lam = 1.0
     for n in args.sizes:
         sdm, idx, targets = make_problem(n, args.frames)
         gamma = sdm.default_gamma()
         print(f"\n=== n = {n} points, m = {len(idx)} controls, {args.frames} frames ===")
-        for label, tg in (("one frame", targets[-1:]), (f"{args.frames} frames", targets)):
+        cases = [("one frame", targets[-1:])]
+        if not args.one_frame:
+            cases.append((f"{args.frames} frames", targets))
+        for label, tg in cases:
             runs = [run_ours(sdm, idx, tg, lam, gamma, args.tol) for _ in range(args.repeats)]
             fac = np.median([r[0] for r in runs])
             it = np.median([r[1] for r in runs])
