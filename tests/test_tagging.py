@@ -10,8 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sdm_logic import GeometryError, PlaneGeometry, TrackingError
+from sdm_logic import GeometryError, ParameterError, PlaneGeometry, TrackingError
 from sdm_logic.tagging import (
+    DENSE,
     INTERSECTION,
     TAG_LINE,
     ControlTracks,
@@ -177,6 +178,29 @@ def test_tag_line_normals_are_the_tag_normals(annulus, annulus_tracks):
     k3 /= np.linalg.norm(k3, axis=1, keepdims=True)
     b0 = tracks.basis[tracks.kind == TAG_LINE, :, 0]
     assert np.all(np.max(np.abs(b0 @ k3.T), axis=1) > 0.95)
+
+
+def test_dense_tracks_follow_the_known_motion(annulus, annulus_tracks):
+    tags, _ = annulus_tracks
+    geo = _geometry(True)
+    tracks = track_plane(annulus["images"], annulus["mask"], geo, dense_spacing=3 * PIXEL)
+    dense = tracks.kind == DENSE
+    # the tag points are unchanged by the option
+    np.testing.assert_allclose(tracks.pixels[:, ~dense], tags.pixels)
+    np.testing.assert_array_equal(tracks.valid[:, ~dense], tags.valid)
+    ed = tracks.pixels[0, dense]
+    np.testing.assert_array_equal(ed % 3, 0)  # on the 3-pixel image grid
+    assert np.all(annulus["mask"][ed[:, 1].astype(int), ed[:, 0].astype(int)])
+    assert dense.sum() > 0.8 * annulus["mask"].sum() / 9 - tags.n_points
+    np.testing.assert_allclose(tracks.basis[dense], np.broadcast_to(geo.basis, (dense.sum(), 3, 2)))
+    np.testing.assert_allclose(tracks.positions, geo.index_to_physical(tracks.pixels))
+    truth = np.stack([annulus["forward"](ed, f) for f in range(tracks.n_frames)])
+    err = np.hypot(*(tracks.pixels[:, dense] - truth).transpose(2, 0, 1))[1:]
+    ok = tracks.valid[1:, dense]
+    assert ok.mean() > 0.9
+    assert np.median(err[ok]) < 0.4 and np.percentile(err[ok], 90) < 1.0
+    with pytest.raises(ParameterError, match="dense_spacing"):
+        track_plane(annulus["images"], annulus["mask"], geo, dense_spacing=0.0)
 
 
 def test_lost_contrast_is_flagged_not_dropped(annulus):

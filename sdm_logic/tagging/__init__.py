@@ -7,7 +7,7 @@ planes -> :class:`ControlTracks` for the sparse deformable model.
 from .harp import PhaseField, find_phase_points, newton_search
 from .phase import PhaseMap, estimate_tag_wavevectors, gabor_bank, phase_maps, wrap
 from .tracking import track_plane, track_study
-from .tracks import INTERSECTION, TAG_LINE, ControlTracks
+from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
 __all__ = [
     "ControlTracks",
@@ -15,6 +15,7 @@ __all__ = [
     "track_study",
     "INTERSECTION",
     "TAG_LINE",
+    "DENSE",
     "PhaseMap",
     "phase_maps",
     "estimate_tag_wavevectors",

@@ -7,7 +7,9 @@ of every ED myocardial pixel, frame to frame toward its ED phase pair, with the
 displacement of each pixel checked against the median of its reliable
 neighbours (outliers are searched again from that median).  The tracked pixels
 give the next frame's myocardium mask; the control points are searched from
-the dense field's prediction and smoothed in time.
+the dense field's prediction and smoothed in time.  Optionally
+(``dense_spacing``) a grid of the dense pixel tracks is returned as well, as
+two-direction in-plane observations.
 """
 
 from __future__ import annotations
@@ -22,8 +24,15 @@ from scipy.spatial import cKDTree
 from ..errors import GeometryError, InputError, ParameterError, TrackingError
 from ..imageio import CineStudy, PlaneGeometry
 from .harp import PhaseField, dilate, find_phase_points, newton_search
-from .phase import MIN_SPACING_PX, GaborFilter, PhaseMap, estimate_tag_wavevectors, gabor_bank
-from .tracks import INTERSECTION, TAG_LINE, ControlTracks
+from .phase import (
+    MIN_SPACING_PX,
+    GaborFilter,
+    PhaseMap,
+    estimate_tag_wavevectors,
+    gabor_bank,
+    wrap,
+)
+from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
 __all__ = ["ControlTracks", "track_plane", "track_study"]
 
@@ -179,6 +188,7 @@ def track_plane(
     passes: int = 2,
     smooth_frames: int = 1,
     tag_lines: bool = True,
+    dense_spacing: float | None = None,
     max_motion: float = 1.0,
     min_tag_snr: float = 4.0,
     plane_index: int = 0,
@@ -218,6 +228,11 @@ def track_plane(
         trajectories (frames with a converged phase match only); 0 disables.
     tag_lines : bool
         Add tag-line points midway between intersections (one observed direction).
+    dense_spacing : float, optional
+        Also return the dense pixel tracks of the ED myocardial pixels on a grid
+        of this step, mm (rounded to whole pixels, at least 1), as observations
+        of both in-plane directions (``kind == DENSE``); grid pixels closer than
+        half a step to a tag point are left out.  None: tag points only.
     max_motion : float
         Largest plausible distance of myocardium from its ED mask, mm: the
         analysed region is the ED mask dilated by it (plus 2 pixels) and points
@@ -268,6 +283,10 @@ def track_plane(
         raise ParameterError(
             "track_plane: need 0.1 <= sigma <= 2, max_motion > 0, min_tag_snr >= 0, passes >= 1"
         )
+    if dense_spacing is not None and not (np.isfinite(dense_spacing) and dense_spacing > 0):
+        raise ParameterError(
+            f"track_plane: dense_spacing must be > 0 mm or None, got {dense_spacing}"
+        )
     k = _wavevectors(imgs[0], geometry, tag_spacing, tag_angles, name)
     spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
     motion_px = max_motion / float(geometry.spacing.min())
@@ -289,16 +308,21 @@ def track_plane(
     field = PhaseField(filt(frames[0], ed_cert))
     maps = [field.pm]
     ctrl, kind, direc = _ed_points(field, cm, k, tag_lines)
-    n_ctrl = len(ctrl)
-    if n_ctrl == 0:
+    if len(ctrl) == 0:
         raise TrackingError(f"{name}: no tag intersection inside the ED myocardium mask")
+    n_tag = len(ctrl)
+    sel = _dense_grid(dense, ctrl, lo, dense_spacing / float(geometry.spacing.min())) \
+        if dense_spacing is not None else np.zeros(0, int)
+    n_ctrl = n_tag + len(sel)
     tgt_c, tgt_d = _ed_targets(kind, direc), field.sample(dense)[0]
     grad_c, amp_c = field.sample(ctrl)[1:]
     amp_ref = np.median(amp_c, axis=0)
+    amp_c = np.concatenate([amp_c, field.sample(dense[sel])[2]])
     n_nbr = max(1, min(_NEIGHBOURS, len(dense) - 1))
     tree = cKDTree(dense)
     nbr_d = tree.query(dense, k=n_nbr + 1)[1][:, 1:] if len(dense) > 1 else np.zeros((1, 1), int)
-    nbr_c = tree.query(ctrl, k=n_nbr)[1].reshape(n_ctrl, -1)
+    nbr_c = tree.query(ctrl, k=n_nbr)[1].reshape(n_tag, -1)
+    nbr_s = np.concatenate([nbr_c, tree.query(dense[sel], k=n_nbr)[1].reshape(len(sel), n_nbr)])
 
     n_frames = imgs.shape[0]
     xd = np.empty((n_frames, len(dense), 2))
@@ -306,7 +330,7 @@ def track_plane(
     conf = np.empty((n_frames, n_ctrl))
     snr = np.empty((n_frames, n_ctrl))
     resid = np.zeros((n_frames, n_ctrl))
-    xd[0], xc[0] = dense, ctrl
+    xd[0], xc[0] = dense, np.concatenate([ctrl, dense[sel]])
     conf[0] = np.clip(np.min(amp_c / amp_ref, axis=1), 0, 1)
     snr[0] = np.min(amp_c, axis=1) / filt.noise_amplitude(_noise_sigma(frames[0]))
     if np.median(snr[0]) < min_tag_snr:
@@ -323,22 +347,41 @@ def track_plane(
             xd[t] = pred = _dense_step(field, pred, dense, tgt_d, nbr_d, k, spacing)
         maps.append(field.pm)
         prior = ctrl + np.median((xd[t] - dense)[nbr_c], axis=1)
-        x, res, amp, dev = _control_step(field, tgt_c, prior, xc[t - 1], k, spacing)
-        xc[t], resid[t] = x, res
+        x, res, amp, dev = _control_step(field, tgt_c, prior, xc[t - 1, :n_tag], k, spacing)
+        phase_s, _, amp_s = field.sample(xd[t, sel])
+        xc[t] = np.concatenate([x, xd[t, sel]])
+        resid[t] = np.concatenate([res, np.abs(wrap(tgt_d[sel] - phase_s)).max(axis=1)])
+        amp, dev = np.concatenate([amp, amp_s]), np.concatenate([dev, np.zeros(len(sel))])
         conf[t] = np.clip(np.min(amp / amp_ref, axis=1), 0, 1) / (1 + (dev / (0.35 * spacing)) ** 4)
-        conf[t][~np.isfinite(res)] = 0.0
+        conf[t][~np.isfinite(resid[t])] = 0.0
         # tag contrast over the point and its dense neighbourhood, in noise units
         amp_d = np.min(field.sample(xd[t])[2], axis=1)
-        local = np.minimum(np.min(amp, axis=1), np.median(amp_d[nbr_c], axis=1))
+        local = np.minimum(np.min(amp, axis=1), np.median(amp_d[nbr_s], axis=1))
         snr[t] = local / filt.noise_amplitude(_noise_sigma(frames[t]))
     if smooth_frames:
         xc = _smooth_time(xc, (resid < _CONVERGED), smooth_frames)
 
+    kind = np.concatenate([kind, np.full(len(sel), DENSE)])
+    direc = np.concatenate([direc, np.zeros(len(sel), int)])
+    grad_c = np.concatenate([grad_c, np.zeros((len(sel), 2, 2))])
     tracks = _assemble(xc + lo, kind, direc, grad_c, conf, resid, m, geometry, motion_px,
                        snr >= min_tag_snr, plane_index)
     if not return_phase:
         return tracks
     return tracks, _uncrop(maps, imgs.shape, crop)
+
+
+def _dense_grid(dense, ctrl, lo, step_px):
+    """Indices into ``dense`` (N, 2) of the pixels on the image grid of ``step_px`` pixels.
+
+    ``dense`` and ``ctrl`` are crop coordinates, ``lo`` the crop origin; pixels
+    within half a step of a tag point are left out.
+    """
+    step = max(1, int(round(step_px)))
+    full = dense.astype(int) + lo
+    on = np.flatnonzero((full[:, 0] % step == 0) & (full[:, 1] % step == 0))
+    far = cKDTree(ctrl).query(dense[on])[0] >= 0.5 * step
+    return on[far]
 
 
 def _noise_sigma(image: np.ndarray) -> float:
@@ -390,7 +433,7 @@ def _assemble(full, kind, direc, grad_c, conf, resid, mask, geometry, motion_px,
     )
     n_ctrl = len(kind)
     basis = np.zeros((n_ctrl, 3, 2))
-    basis[kind == INTERSECTION] = geometry.basis
+    basis[kind != TAG_LINE] = geometry.basis
     line = kind == TAG_LINE
     g = grad_c[np.arange(n_ctrl), direc][line] / geometry.spacing
     normal = g @ geometry.basis.T

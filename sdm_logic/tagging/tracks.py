@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ControlTracks", "INTERSECTION", "TAG_LINE"]
+__all__ = ["ControlTracks", "INTERSECTION", "TAG_LINE", "DENSE"]
 
-INTERSECTION, TAG_LINE = 0, 1
+INTERSECTION, TAG_LINE, DENSE = 0, 1, 2
 """Values of :attr:`ControlTracks.kind`."""
 
 
@@ -23,8 +23,9 @@ class ControlTracks:
     positions : ndarray of shape (F, m, 3)
         Tracked positions in their plane, mm; ``positions[0] == ed_positions``.
     basis : ndarray of shape (m, 3, 2)
-        Observed unit directions: the plane's in-plane axes for tag intersections;
-        the ED tag normal (column 0) and a zero column 1 for tag-line points.
+        Observed unit directions: the plane's in-plane axes for tag intersections
+        and dense pixel tracks; the ED tag normal (column 0) and a zero column 1
+        for tag-line points.
     valid : ndarray of shape (F, m), bool
         False where the point left the image, lost tag contrast, did not match
         its phase pair or lies outside any plausible myocardium.
@@ -35,7 +36,9 @@ class ControlTracks:
     plane : ndarray of shape (m,), int
         Index of the point's plane in ``study.planes``.
     kind : ndarray of shape (m,), int
-        0 = tag intersection, 1 = tag-line point.
+        0 = tag intersection, 1 = tag-line point, 2 = dense pixel track (an ED
+        myocardial pixel followed on its phase pair, ``dense_spacing`` of
+        :func:`~sdm_logic.tagging.track_plane`).
     pixels : ndarray of shape (F, m, 2)
         Tracked positions as continuous ``(i, j)`` indices of the point's plane.
     """
