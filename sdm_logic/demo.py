@@ -170,7 +170,7 @@ def run_demo(
     params = params or SDMParameters()
     others = [(k, seed, params) for k in range(1, variants)]
     with atomic_output_dir(out, force=force) as tmp:
-        with ProcessPoolExecutor(max_workers=max(1, workers - 1)) as pool:
+        with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
             futures = pool.map(_variant_scores, others) if others else iter(())
             with threadpool_limits(1 if others else None):
                 phantom, results, extra = _run_variant(0, seed, params)
