@@ -53,22 +53,6 @@ def tracking_errors(ph, tracks):
     return err
 
 
-def true_intersections(ph, n):
-    """Pixel positions of the dark tag crossings inside the ED myocardium of plane n."""
-    plane, tag = ph.study.planes[n], ph.tags[n]
-    geo, mask = plane.geometry, plane.labels == 2
-    a = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.basis * geo.spacing))
-    b = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.origin - tag.origin))
-    rows, cols = mask.shape
-    corners = np.array([[0, 0], [cols, 0], [0, rows], [cols, rows]], float) @ a.T + b
-    lo, hi = np.floor(corners.min(0) / (2 * np.pi)), np.ceil(corners.max(0) / (2 * np.pi))
-    n1, n2 = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
-    ij = np.linalg.solve(a, (np.stack([n1.ravel(), n2.ravel()]) * 2 * np.pi - b[:, None])).T
-    r = np.round(ij).astype(int)
-    ok = (r[:, 0] >= 0) & (r[:, 0] < cols) & (r[:, 1] >= 0) & (r[:, 1] < rows)
-    return ij[ok][mask[r[ok, 1], r[ok, 0]]]
-
-
 def field_errors(ph, tracks, n, use_lines, *, width=4.0, ridge=1e-2):
     """Fit a Gaussian-RBF in-plane displacement field to the valid observations.
 
@@ -222,7 +206,7 @@ def main() -> None:
 
     found = total = 0
     for n in range(len(study.planes)):
-        truth = true_intersections(ph, n)
+        truth = ph.tag_intersections(n)
         ours = tracks.pixels[0][(tracks.plane == n) & (tracks.kind == INTERSECTION)]
         d = np.linalg.norm(truth[:, None] - ours[None], axis=2).min(axis=1)
         found += int(np.sum(d < 1.0))

@@ -162,18 +162,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_phantom(args: argparse.Namespace) -> int:
     """``sdm phantom``: simulate the default phantom and write it to ``--out``."""
+    from pathlib import Path
+
     from .phantom import preview_figure, simulate, write_phantom
-    from .phantom.output import prepare_output_dir
+    from .vtkio import atomic_output_dir
 
     if args.cohort is not None or args.infarct_fraction is not None:
         return _phantom_cohort(args)
-    out = prepare_output_dir(args.out)  # fail before the simulation, not after
-    ph = simulate(seed=args.seed, progress=True)
-    paths = write_phantom(ph, out, overwrite=True)
-    if args.preview:
-        paths["preview"] = preview_figure(ph, paths["sa"].parent / "preview.png")
+    with atomic_output_dir(args.out) as tmp:  # refuses a non-empty --out before simulating
+        ph = simulate(seed=args.seed, progress=True)
+        paths = write_phantom(ph, tmp, overwrite=True)
+        if args.preview:
+            paths["preview"] = preview_figure(ph, tmp / "preview.png")
     for key, path in paths.items():
-        print(f"{key}: {path}")
+        print(f"{key}: {Path(args.out) / Path(path).name}")
     return 0
 
 

@@ -292,29 +292,13 @@ def test_phantom_intersections_are_found(phantom, phantom_tracks):
     found = total = 0
     for n, plane in enumerate(phantom.study.planes):
         mask = plane.labels == phantom.study.myocardium_label
-        truth = _true_intersections(phantom, n, mask)
+        truth = phantom.tag_intersections(n, mask)
         ours = phantom_tracks.pixels[0][(phantom_tracks.plane == n)
                                         & (phantom_tracks.kind == INTERSECTION)]
         d = np.linalg.norm(truth[:, None] - ours[None], axis=2).min(axis=1)
         found += np.sum(d < 1.0)
         total += len(truth)
     assert total > 30 and found / total >= 0.8
-
-
-def _true_intersections(phantom, n, mask):
-    """Pixel positions (P, 2) of the dark tag crossings inside the ED mask."""
-    geo, tag = phantom.study.planes[n].geometry, phantom.tags[n]
-    a = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.basis * geo.spacing))
-    b = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.origin - tag.origin))
-    rows, cols = mask.shape
-    corners = np.array([[0, 0], [cols, 0], [0, rows], [cols, rows]], float) @ a.T + b
-    lo, hi = np.floor(corners.min(0) / (2 * np.pi)), np.ceil(corners.max(0) / (2 * np.pi))
-    n1, n2 = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
-    ij = np.linalg.solve(a, (np.stack([n1.ravel(), n2.ravel()]) * 2 * np.pi - b[:, None])).T
-    r = np.round(ij).astype(int)
-    ok = (r[:, 0] >= 0) & (r[:, 0] < cols) & (r[:, 1] >= 0) & (r[:, 1] < rows)
-    ij, r = ij[ok], r[ok]
-    return ij[mask[r[:, 1], r[:, 0]]]
 
 
 def test_track_study_concatenates_planes(phantom, phantom_tracks):

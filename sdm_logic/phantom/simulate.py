@@ -56,6 +56,29 @@ class Phantom:
             )
         return self.study.planes[plane_index].geometry, self.tags[plane_index]
 
+    def tag_intersections(self, plane_index: int, mask: np.ndarray | None = None) -> np.ndarray:
+        """True ED pixel positions ``(P, 2)`` as ``(i, j)`` of the dark tag crossings.
+
+        Only crossings whose nearest pixel lies in ``mask`` (default: the ED
+        myocardium of the plane) are returned: the points a tracker should find.
+        """
+        plane, tag = self.study.planes[plane_index], self.tags[plane_index]
+        geo = plane.geometry
+        if mask is None:
+            mask = plane.labels == self.study.myocardium_label
+        a = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.basis * geo.spacing))
+        b = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.origin - tag.origin))
+        rows, cols = mask.shape
+        corners = np.array([[0, 0], [cols, 0], [0, rows], [cols, rows]], float) @ a.T + b
+        lo, hi = np.floor(corners.min(0) / (2 * np.pi)), np.ceil(corners.max(0) / (2 * np.pi))
+        n1, n2 = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
+        phases = np.stack([n1.ravel(), n2.ravel()]) * 2 * np.pi
+        ij = np.linalg.solve(a, phases - b[:, None]).T
+        r = np.round(ij).astype(int)
+        ok = (r[:, 0] >= 0) & (r[:, 0] < cols) & (r[:, 1] >= 0) & (r[:, 1] < rows)
+        ij, r = ij[ok], r[ok]
+        return ij[mask[r[:, 1], r[:, 0]]]
+
     def tag_phase(self, plane_index: int, X: np.ndarray) -> np.ndarray:
         """Unwrapped ED tag phases ``(..., 2)`` (rad) of material points ``X (..., 3)``.
 
