@@ -10,6 +10,7 @@ import numpy as np
 from ..errors import InputError, ObservabilityError, ParameterError
 from ..graph import NeighborGraph, build_graph, check_points
 from .iterations import Solution, solve_l1, solve_l1l2, solve_ldm
+from .multifrontal import limited_blas
 from .system import NormalSystem, build_K, normalise
 
 __all__ = ["Method", "Fit", "SparseDeformableModel", "METHODS"]
@@ -143,7 +144,8 @@ class SparseDeformableModel:
         lam = _check_positive(lam, "lam")
         basis = self._check_basis(basis, len(idx))
         _check_observability(self._vh[idx], basis)
-        return NormalSystem(self.K, self._vh, idx, basis, lam, self.ridge, dense)
+        with limited_blas():
+            return NormalSystem(self.K, self._vh, idx, basis, lam, self.ridge, dense)
 
     def fit(
         self,
@@ -218,17 +220,19 @@ class SparseDeformableModel:
         groups = _group_starts(system.obs_point) if group else None
         iters = max_iter or (5000 if method == "l1" else 500)
         g = np.nan
-        if method == "ldm" and np.all(weight > 0):
-            sol = solve_ldm(system, Y)
-        elif method == "ldm":
-            tau = np.where(weight > 0, np.inf, 0.0)
-            sol = solve_l1l2(system, Y, tau, groups, tol=tol, max_iter=iters)
-        elif method == "l1l2":
+        if method == "l1l2":
             g = self.default_gamma() if gamma is None else _check_gamma(gamma)
-            sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters)
-        else:
-            sol = solve_l1(system, Y, weight, groups, tol=tol, max_iter=iters)
-        return self._package(system, sol, Y, single, method, g)
+        with limited_blas():
+            if method == "ldm" and np.all(weight > 0):
+                sol = solve_ldm(system, Y)
+            elif method == "ldm":
+                tau = np.where(weight > 0, np.inf, 0.0)
+                sol = solve_l1l2(system, Y, tau, groups, tol=tol, max_iter=iters)
+            elif method == "l1l2":
+                sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters)
+            else:
+                sol = solve_l1(system, Y, weight, groups, tol=tol, max_iter=iters)
+            return self._package(system, sol, Y, single, method, g)
 
     # -- helpers ---------------------------------------------------------------
     @staticmethod

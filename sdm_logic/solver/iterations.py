@@ -103,15 +103,23 @@ def solve_l1l2(
     tol: float,
     max_iter: int,
 ) -> Solution:
-    """L2 + sparse outlier model, Eq. 5, by the alternating scheme of Eq. 6-8.
+    """L2 + sparse outlier model, Eq. 5, by the alternating scheme of Eq. 6-8, accelerated.
 
-    Alternates the least-squares step (Eq. 6) with the soft threshold of the
-    residual at ``tau = gamma / 2`` (Eq. 7-8).  Each pair of steps cannot
-    increase the objective ``||K T||^2 + lam (||D_c T - V' - e||^2 + gamma
-    ||e||_1)``.  The scheme is proximal gradient descent on ``e`` and converges
-    linearly, so the iteration stops when the decrease still to come,
-    extrapolated from the last two decreases, falls below ``tol`` relative to
-    the objective in every column (see :func:`_remaining`).
+    Eliminating ``T`` leaves ``lam [(y + e)^T (I - H) (y + e) + gamma |e|_1]``
+    in the outlier vector ``e``; the paper's alternation (least-squares step,
+    Eq. 6, then the soft threshold of the residual at ``tau = gamma / 2``,
+    Eq. 7-8) is its proximal-gradient step.  Here that step is taken from an
+    extrapolated point (monotone FISTA, Beck & Teboulle 2009): a step is kept
+    only if it does not raise the objective, otherwise the momentum restarts
+    and the next step is the plain alternation from the last kept point, which
+    cannot raise it either; so the energy never increases.  Because the
+    model fit is linear in ``y + e``, the fit at the extrapolated point is the
+    same combination of fits already computed: one least-squares solve per
+    iteration, as in the plain alternation.  The iteration stops when every
+    column's proximal step ``z - w`` is small against its energy,
+    ``1e4 lam ||z - w||^2 <= tol |F|``; measured (``benchmarks/README.md``),
+    ``tol = 1e-6`` then leaves the objective within 2e-11 relative and the
+    positions within 4e-6 mm of a ``tol = 1e-13`` solution.
 
     ``tau`` may vary per entry: 0 marks missing observations (no data term),
     ``inf`` entries carry no error term (plain least squares, used for LDM
@@ -119,38 +127,38 @@ def solve_l1l2(
     """
     lam = system.lam
     gamma = np.where(np.isfinite(tau), 2 * tau, 0.0)
-    e = np.zeros_like(Y)
-    energies, prev, prev_drop = [], None, None
+
+    def energy(e: np.ndarray, P: np.ndarray) -> np.ndarray:
+        return system.quadratic_min(Y + e, P) + lam * _penalty(e, gamma, groups)
+
+    x = np.zeros_like(Y)  # kept point, its fit and energy per column
+    Px = system.predict(Y)
+    Fx = energy(x, Px)
+    x_prev, Px_prev = x, Px
+    w, Pw = x, Px  # extrapolated point and its fit
+    t = np.ones(Y.shape[1])
+    plain = np.ones(Y.shape[1], dtype=bool)  # columns whose step starts at the kept point
+    energies = [Fx.sum()]
     converged = False
-    for _ in range(max_iter):
-        S = Y + e
-        P = system.predict(S)
-        cols = system.quadratic_min(S, P) + lam * _penalty(e, gamma, groups)
-        energies.append(cols.sum())
-        e = shrink(P - Y, tau, groups)
-        if prev is not None:
-            drop = prev - cols
-            if np.all(_remaining(drop, prev_drop) <= tol * np.abs(cols)):
-                converged = True
-                break
-            prev_drop = drop
-        prev = cols
-    return Solution(S, P, e, np.array(energies), converged)
-
-
-def _remaining(drop: np.ndarray, prev_drop: np.ndarray | None) -> np.ndarray:
-    """Decrease still to come under linear convergence, per column.
-
-    With decreases ``d_k`` shrinking by the ratio ``q = d_k / d_(k-1)`` the
-    rest of the series is ``d_k q / (1 - q)``; the first step (no ratio yet)
-    and ratios near 1 are bounded by ``d_k`` times a large factor, so they do
-    not stop the iteration early.
-    """
-    if prev_drop is None:
-        return np.where(drop > 0, np.inf, 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = np.clip(np.where(prev_drop > 0, drop / prev_drop, 0.0), 0.0, 0.99)
-    return np.maximum(drop, 0.0) * np.maximum(q / (1.0 - q), 1.0)
+    for _ in range(max_iter - 1):
+        z = shrink(Pw - Y, tau, groups)
+        Pz = system.predict(Y + z)
+        Fz = energy(z, Pz)
+        keep = (Fz <= Fx) | plain  # a plain step cannot raise the energy (beyond rounding)
+        x_prev, Px_prev = x, Px
+        x, Px = np.where(keep, z, x), np.where(keep, Pz, Px)
+        Fx = np.where(keep, Fz, Fx)
+        energies.append(Fx.sum())
+        if np.all(1e4 * lam * np.sum((z - w) ** 2, axis=0) <= tol * np.abs(Fx)):
+            converged = True
+            break
+        t_next = np.where(keep, (1 + np.sqrt(1 + 4 * t**2)) / 2, 1.0)
+        a = np.where(keep, t / t_next, 0.0)  # toward z; zero restarts from x
+        c = np.where(keep, (t - 1) / t_next, 0.0)  # momentum of the kept points
+        w = x + a * (z - x) + c * (x - x_prev)
+        Pw = Px + a * (Pz - Px) + c * (Px - Px_prev)
+        t, plain = t_next, ~keep
+    return Solution(Y + x, Px, x, np.array(energies), converged)
 
 
 def solve_l1(

@@ -29,10 +29,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
-from cholespy import CholeskySolverD, MatrixType
 
 from ..errors import ObservabilityError, ParameterError
 from ..graph import NeighborGraph
+from .multifrontal import NestedDissectionCholesky
 
 __all__ = ["normalise", "build_K", "build_D", "NormalSystem"]
 
@@ -93,13 +93,6 @@ def build_D(vh: np.ndarray, idx: np.ndarray | None = None) -> sp.csr_matrix:
     rows = np.repeat(np.arange(len(idx)), 4)
     cols = (4 * idx[:, None] + np.arange(4)).ravel()
     return sp.csr_matrix((vh[idx].ravel(), (rows, cols)), shape=(len(idx), 4 * n))
-
-
-def _cholesky(A: sp.spmatrix) -> CholeskySolverD:
-    A = A.tocoo()
-    return CholeskySolverD(
-        A.shape[0], A.row.astype(np.int32), A.col.astype(np.int32), A.data, MatrixType.COO
-    )
 
 
 def _complements(basis: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -177,7 +170,7 @@ class NormalSystem:
         self.Dc = build_D(vh, control_idx)
         A = (K.T @ K + lam * (self.Dc.T @ self.Dc)).tocsr()
         self.rho = ridge * float(A.diagonal().mean())
-        self._factor = _cholesky(A + self.rho * sp.eye(A.shape[0]))
+        self._factor = NestedDissectionCholesky(A + self.rho * sp.eye(A.shape[0]), vh[:, :3])
         fits = (m + n) * m * 8 <= DENSE_BYTES
         if dense is None:
             dense = fits
@@ -196,10 +189,7 @@ class NormalSystem:
 
     def _solve(self, b: np.ndarray) -> np.ndarray:
         """Solve ``A x = b`` for ``b`` of shape (4n, r)."""
-        b = np.ascontiguousarray(b)
-        out = np.empty_like(b)
-        self._factor.solve(b, out)
-        return out
+        return self._factor.solve(b)
 
     def _form_responses(self) -> None:
         Gc = np.empty((self.m, self.m))
