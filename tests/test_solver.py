@@ -212,6 +212,24 @@ def test_frames_share_one_factorization(problem, rng):
         assert np.abs(one.positions - both.positions[f]).max() < 1e-4
 
 
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_observation_operator_equals_elimination(problem, rng, k):
+    """``H_q S`` (formed once) equals the fit with the unseen components eliminated."""
+    pts, idx = problem
+    basis = random_bases(rng, len(idx), k)
+    if k > 1:
+        basis[::3, :, k - 1] = 0.0  # padding: mixed numbers of observed directions
+    system = SparseDeformableModel(pts).system(idx, basis=basis)
+    assert system.Hq is not None
+    S = rng.normal(size=(system.q, 4))
+    fast = system.predict(S)
+    Hq, system.Hq = system.Hq, None
+    slow = system.predict(S)
+    system.Hq = Hq
+    assert np.abs(fast - slow).max() <= 1e-10 * np.abs(slow).max()
+    assert np.abs(Hq - Hq.T).max() <= 1e-12
+
+
 def test_dense_and_solve_paths_agree(problem, rng):
     pts, idx = problem
     sdm = SparseDeformableModel(pts)

@@ -186,6 +186,9 @@ class NormalSystem:
         self._unseen = bool(np.any(self.mask.sum(axis=1) < 3))
         if self._unseen:
             self._prepare_unseen(basis)
+        self.Hq: np.ndarray | None = None
+        if dense and not self._axis_aligned and self.q**2 * 8 <= DENSE_BYTES:
+            self._form_observation_operator()
 
     def _solve(self, b: np.ndarray) -> np.ndarray:
         """Solve ``A x = b`` for ``b`` of shape (4n, r)."""
@@ -218,6 +221,22 @@ class NormalSystem:
                 "determined by the model; add observations from other planes"
             ) from None
 
+    def _form_observation_operator(self) -> None:
+        """``H_q`` (q, q) with ``predict(S) = H_q S``: one product per iteration.
+
+        ``H_q = B^T H B + Y M^-1 Y^T`` with ``Y = B^T H N`` (the unseen
+        components ``w = M^-1 Y^T s`` eliminated, module docstring).
+        """
+        c, d = self.obs_point, self.directions
+        Hq = self.Gc[np.ix_(c, c)] * (d @ d.T)
+        if self._unseen:
+            Y = self.Gc[np.ix_(c, self._un_point)] * (d @ self._un_dirs.T)
+            L, lower = self._M
+            W = la.solve_triangular(L, Y.T, lower=lower, trans="T" if not lower else 0,
+                                    check_finite=False)
+            Hq += W.T @ W
+        self.Hq = Hq
+
     # -- control-space operators ---------------------------------------------
     def _respond(self, u: np.ndarray) -> np.ndarray:
         """Fitted control displacements ``H u`` for control targets ``u`` (m, 3, r)."""
@@ -239,7 +258,7 @@ class NormalSystem:
         if self._unseen:
             resid = u - Hu
             rhs = -np.einsum("pd,pdr->pr", self._un_dirs, resid[self._un_point])
-            w = la.cho_solve(self._M, rhs)
+            w = la.cho_solve(self._M, rhs, check_finite=False)
             un = np.zeros_like(u)
             np.add.at(un, self._un_point, self._un_dirs[:, :, None] * w[:, None, :])
             u = u + un
@@ -248,6 +267,8 @@ class NormalSystem:
 
     def predict(self, S: np.ndarray) -> np.ndarray:
         """Model observations, (q, r), for observed displacement vectors ``S`` (q, r)."""
+        if self.Hq is not None:
+            return self.Hq @ S
         _, Hu = self._full_targets(S)
         if self._axis_aligned:
             return Hu.reshape(self.q, -1)
