@@ -10,7 +10,9 @@ factorization + fit + strain; the fit and strain times are per method).
 
 Options: ``--dense 0.3,0.2`` (``none`` = tag points only), ``--lam 1,10,100``,
 ``--order 1,2``, ``--spacing mm`` (model spacing, default: the pipeline's),
-``--sigma 0.5,0.35`` (Gabor envelope of the tracker, tag spacings).
+``--sigma 0.5,0.35`` (Gabor envelope of the tracker, tag spacings),
+``--dense-sigma 0.5,0.45`` (window of the dense tracks' local tag fits, tag
+spacings; default: the tracker's).
 """
 
 from __future__ import annotations
@@ -36,16 +38,20 @@ def main() -> None:
     ap.add_argument("--order", default="1,2")
     ap.add_argument("--spacing", type=float, default=None)
     ap.add_argument("--sigma", default="0.5")
+    ap.add_argument("--dense-sigma", default="none")
     args = ap.parse_args()
     phantom = simulate(seed=0)
     study = phantom.study
-    print(f"{'sigma':>5} {'dense mm':>8} {'lam':>6} {'ord':>3} {'method':>6} {'m':>5} {'n':>5} "
+    print(f"{'sigma':>5} {'dense mm':>8} {'d-sigma':>7} {'lam':>6} {'ord':>3} {'method':>6} "
+          f"{'m':>5} {'n':>5} "
           f"{'mean mm':>8} {'ES med':>7} {'dErr':>7} {'dEcc':>7} {'dEll':>7} "
           f"{'prep s':>7} {'fit s':>6} {'strain s':>8}")
-    configs = [(sg, d, lam) for sg in _floats(args.sigma) for d in _floats(args.dense)
+    configs = [(sg, d, ds, lam) for sg in _floats(args.sigma) for d in _floats(args.dense)
+               for ds in (_floats(args.dense_sigma) if d is not None else [None])
                for lam in _floats(args.lam)]
-    for sigma, dense, lam in configs:
-        tracking = {"sigma": sigma} | ({} if dense is None else {"dense_spacing": dense})
+    for sigma, dense, dense_sigma, lam in configs:
+        tracking = {"sigma": sigma} | ({} if dense is None else {"dense_spacing": dense}) | (
+            {} if dense_sigma is None else {"dense_sigma": dense_sigma})
         params = SDMParameters(lam=lam, spacing=args.spacing, tracking=tracking)
         results = compare_methods(study, params)
         truth = truth_curves(phantom, results["l1l2"])
@@ -61,8 +67,8 @@ def main() -> None:
                     t_strain = time.perf_counter() - t0
                 s = score(phantom, res, truth)
                 prep = sum(res.timings[k] for k in ("tracking", "model", "factorization"))
-                print(f"{sigma:>5g} {dense or '-':>8} {lam:>6g} {order:>3} {method:>6} "
-                      f"{int(res.used.sum()):>5} {len(res.model.points):>5} "
+                print(f"{sigma:>5g} {dense or '-':>8} {dense_sigma or '-':>7} {lam:>6g} "
+                      f"{order:>3} {method:>6} {int(res.used.sum()):>5} {len(res.model.points):>5} "
                       f"{s['mean_error_mm']:>8.4f} {s['es_median_error_mm']:>7.4f} "
                       f"{s['peak_Err_error']:>+7.3f} {s['peak_Ecc_error']:>+7.3f} "
                       f"{s['peak_Ell_error']:>+7.3f} {prep:>7.1f} "

@@ -135,7 +135,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--anchor-frames", type=int, default=None)
-    ap.add_argument("--tol", type=float, default=1e-9)
+    ap.add_argument("--tol", type=float, default=1e-6)
     ap.add_argument(
         "--solvers",
         nargs="+",

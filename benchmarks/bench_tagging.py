@@ -1,6 +1,6 @@
 """Speed and accuracy of tag tracking (sdm_logic.tagging) on the project phantom.
 
-    python benchmarks/bench_tagging.py [--runs 3] [--figure docs/images/tracks.png]
+    python benchmarks/bench_tagging.py [--runs 3] [--figure docs/images/tracks.png] [--dense 0.2]
 
 Simulates the default mouse phantom with 5 SA + 2 LA planes (20 frames, 128^2,
 0.1 mm pixels, 0.7 mm tags, SNR 15), then prints
@@ -12,7 +12,11 @@ Simulates the default mouse phantom with 5 SA + 2 LA planes (20 frames, 128^2,
 * the fraction of true tag intersections inside the ED myocardium that were found;
 * ablations: unmasked filtering, one filtering pass, no temporal smoothing;
 * the tag-line measurement: in-plane displacement fields fitted to the control
-  observations with and without tag-line points, against the true field.
+  observations with and without tag-line points, against the true field;
+* dense pixel tracks (``dense_spacing``, mm; ``--dense none`` skips): the time of
+  ``track_study`` with them, their errors, and per SA plane at end-systole the
+  slope of the radial displacement against the ED radius (wall thickening),
+  dense tracks and tag intersections against the truth.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from sdm_logic.phantom import PhantomParameters, simulate
-from sdm_logic.tagging import INTERSECTION, TAG_LINE, track_plane, track_study, wrap
+from sdm_logic.tagging import DENSE, INTERSECTION, TAG_LINE, track_plane, track_study, wrap
 
 
 def phase_errors(ph, n, pm, frame):
@@ -106,6 +110,60 @@ def field_errors(ph, tracks, n, use_lines, *, width=4.0, ridge=1e-2):
     return u_err[np.isfinite(u_err)], g_err[np.isfinite(g_err)]
 
 
+def transmural_slope(ph, tracks, truth, n, kind):
+    """ES slope of radial displacement vs ED radius (radial from the ED mask centroid).
+
+    Returns the slope of the tracks and of the truth over the points of ``kind``
+    of plane n that are valid at ES and have a true position.
+    """
+    es = ph.es_frame
+    mask = ph.study.planes[n].labels == 2
+    centre = np.argwhere(mask)[:, ::-1].mean(axis=0)
+    sel = (tracks.plane == n) & (tracks.kind == kind) & tracks.valid[es]
+    sel &= np.all(np.isfinite(truth[es]), axis=1)
+    ed = tracks.pixels[0, sel]
+    r = ed - centre
+    radius = np.hypot(*r.T)
+
+    def slope(x):
+        return np.polyfit(radius, np.sum((x - ed) * r, axis=1) / radius, 1)[0]
+
+    return slope(tracks.pixels[es, sel]), slope(truth[es, sel]), int(sel.sum())
+
+
+def dense_report(ph, runs, spacing):
+    """Time, accuracy and transmural slopes of the dense pixel tracks."""
+    study = ph.study
+    times = []
+    cpu0 = time.process_time()
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        tracks = track_study(study, workers=2, dense_spacing=spacing)
+        times.append(time.perf_counter() - t0)
+    cpu = (time.process_time() - cpu0) / runs
+    dense = tracks.kind == DENSE
+    print(f"dense tracks ({spacing} mm grid): track_study median {np.median(times):.2f} s wall "
+          f"over {runs} runs {np.round(times, 2).tolist()}, {cpu:.2f} s CPU per run; "
+          f"{dense.sum()} dense of {tracks.n_points} control points")
+    truth = np.full(tracks.pixels.shape, np.nan)
+    for n in np.unique(tracks.plane):
+        sel = tracks.plane == n
+        truth[:, sel] = np.stack([ph.apparent_inplane(int(n), tracks.pixels[0, sel], f)
+                                  for f in range(tracks.n_frames)])
+    err = np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))
+    valid = np.where(tracks.valid, err, np.nan)
+    print(f"  dense tracks, valid only: {summary(valid[:, dense])}; valid fraction "
+          f"{tracks.valid[1:, dense].mean():.3f}")
+    print(f"  dense tracks, all:        {summary(err[:, dense])}")
+    print("  ES transmural slope d(u_r)/dR per SA plane (tracks / truth, n points):")
+    for n in range(len(study.sa_planes)):
+        cells = []
+        for kind, name in ((DENSE, "dense"), (INTERSECTION, "intersections")):
+            s, st, m = transmural_slope(ph, tracks, truth, n, kind)
+            cells.append(f"{name} {s:.3f} / {st:.3f} (n={m})")
+        print(f"    {study.planes[n].name}: " + "; ".join(cells))
+
+
 def summary(err, frames=slice(1, None)):
     e = err[frames].ravel()
     e = e[np.isfinite(e)]
@@ -162,6 +220,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument("--dense", default="0.2")
     args = parser.parse_args()
 
     t0 = time.perf_counter()
@@ -228,6 +287,9 @@ def main() -> None:
         print(f"  {'with' if use_lines else 'without'} tag-line points: displacement median "
               f"{np.median(u):.3f} px, 90th pct {np.percentile(u, 90):.3f} px; transmural "
               f"d(u_r)/dr median abs error {np.median(g_sa):.4f} (SA planes)")
+
+    if args.dense.lower() != "none":
+        dense_report(ph, args.runs, float(args.dense))
 
     if args.figure is not None:
         draw_figure(ph, tracks, err, 2, args.figure)

@@ -62,8 +62,16 @@ class SDMParameters:
         Model point spacing, mm; None = chosen from the image resolution.
     reference_frame : int, default 0
         Frame of the reference configuration for strain (end-diastole).
+    dense_spacing : float or None, default 0.3
+        Grid step of the dense HARP pixel tracks added as two-direction control
+        observations, mm (``track_plane``'s ``dense_spacing``); None = tag
+        intersections and tag lines only.  A mouse wall is ~1 mm thick: the tag
+        points alone under-sample the transmural gradient and radial strain
+        comes out about half the truth; measured on the phantom
+        (``benchmarks/bench_accuracy.py``), 0.3 mm recovers it (peak Err error
+        -0.03 against -0.21) at a lower mean deformation error, 0.4 mm does not.
     tracking : dict
-        Keyword options of :func:`sdm_logic.tagging.track_plane`.
+        Further keyword options of :func:`sdm_logic.tagging.track_plane`.
     """
 
     method: Method = "l1l2"
@@ -73,6 +81,7 @@ class SDMParameters:
     neighbors: int = 12
     spacing: float | None = None
     reference_frame: int = 0
+    dense_spacing: float | None = 0.3
     tracking: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -84,6 +93,12 @@ class SDMParameters:
             raise ParameterError(f"gamma must be >= 0 mm or None, got {self.gamma}")
         if self.spacing is not None and not self.spacing > 0:
             raise ParameterError(f"spacing must be > 0 mm or None, got {self.spacing}")
+        if self.dense_spacing is not None and not (
+            np.isfinite(self.dense_spacing) and self.dense_spacing > 0
+        ):
+            raise ParameterError(
+                f"dense_spacing must be > 0 mm or None, got {self.dense_spacing}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data view for ``summary.json``."""
@@ -227,7 +242,7 @@ def _prepare(
     _check_study(study)
     _report(progress, 0.0, "tracking tags")
     t0 = time.perf_counter()
-    tracks = track_study(study, **params.tracking)
+    tracks = track_study(study, **({"dense_spacing": params.dense_spacing} | params.tracking))
     timings["tracking"] = time.perf_counter() - t0
     basis, used, notes = control_observations(study, tracks)
     _report(progress, 0.5, "building the meshless model")

@@ -42,16 +42,6 @@ def test_default_phantom_accuracy(phantom, results):
     assert s["es_median_error_mm"] < 0.06
     assert abs(s["peak_Ecc_error"]) < 0.02
     assert abs(s["peak_Ell_error"]) < 0.03
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="unmet acceptance: radial strain is underestimated (peak Err error about -0.2); "
-    "tag observations across the ~1 mm mouse wall are too sparse (see README, Limitations)",
-)
-def test_default_phantom_radial_strain(phantom, results):
-    res = results["l1l2"]
-    s = score(phantom, res, truth_curves(phantom, res))
     assert abs(s["peak_Err_error"]) < 0.07
 
 

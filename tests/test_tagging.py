@@ -23,6 +23,7 @@ from sdm_logic.tagging import (
     track_study,
     wrap,
 )
+from sdm_logic.tagging.refine import LocalTagFit, local_gradients
 
 PIXEL = 0.1  # mm
 
@@ -180,27 +181,122 @@ def test_tag_line_normals_are_the_tag_normals(annulus, annulus_tracks):
     assert np.all(np.max(np.abs(b0 @ k3.T), axis=1) > 0.95)
 
 
-def test_dense_tracks_follow_the_known_motion(annulus, annulus_tracks):
+@pytest.fixture(scope="module")
+def annulus_dense(annulus):
+    return track_plane(annulus["images"], annulus["mask"], _geometry(True),
+                       dense_spacing=2 * PIXEL)
+
+
+def test_dense_tracks_follow_the_known_motion(annulus, annulus_tracks, annulus_dense):
     tags, _ = annulus_tracks
     geo = _geometry(True)
-    tracks = track_plane(annulus["images"], annulus["mask"], geo, dense_spacing=3 * PIXEL)
+    tracks = annulus_dense
     dense = tracks.kind == DENSE
     # the tag points are unchanged by the option
     np.testing.assert_allclose(tracks.pixels[:, ~dense], tags.pixels)
     np.testing.assert_array_equal(tracks.valid[:, ~dense], tags.valid)
     ed = tracks.pixels[0, dense]
-    np.testing.assert_array_equal(ed % 3, 0)  # on the 3-pixel image grid
+    np.testing.assert_array_equal(ed % 2, 0)  # on the 2-pixel image grid
     assert np.all(annulus["mask"][ed[:, 1].astype(int), ed[:, 0].astype(int)])
-    assert dense.sum() > 0.8 * annulus["mask"].sum() / 9 - tags.n_points
+    assert dense.sum() > 0.8 * annulus["mask"].sum() / 4 - tags.n_points
     np.testing.assert_allclose(tracks.basis[dense], np.broadcast_to(geo.basis, (dense.sum(), 3, 2)))
     np.testing.assert_allclose(tracks.positions, geo.index_to_physical(tracks.pixels))
     truth = np.stack([annulus["forward"](ed, f) for f in range(tracks.n_frames)])
     err = np.hypot(*(tracks.pixels[:, dense] - truth).transpose(2, 0, 1))[1:]
     ok = tracks.valid[1:, dense]
     assert ok.mean() > 0.9
-    assert np.median(err[ok]) < 0.4 and np.percentile(err[ok], 90) < 1.0
-    with pytest.raises(ParameterError, match="dense_spacing"):
-        track_plane(annulus["images"], annulus["mask"], geo, dense_spacing=0.0)
+    assert np.median(err[ok]) < 0.3 and np.percentile(err[ok], 90) < 0.8
+    for bad in (dict(dense_spacing=0.0), dict(dense_spacing=0.2, dense_sigma=0.1)):
+        with pytest.raises(ParameterError, match="dense_s"):
+            track_plane(annulus["images"], annulus["mask"], geo, **bad)
+
+
+def _transmural_slope(ed, es, centre):
+    """Slope of the radial displacement ``(es - ed) . e_r`` against the ED radius."""
+    r = ed - centre
+    radius = np.hypot(*r.T)
+    return np.polyfit(radius, np.sum((es - ed) * r, axis=1) / radius, 1)[0]
+
+
+def test_dense_tracks_keep_the_wall_thickening(annulus, annulus_dense):
+    # the Gabor-field tracks give 0.49 of the true slope here (boundary-truncated windows)
+    tracks, t_es = annulus_dense, annulus["t_es"]
+    dense = (tracks.kind == DENSE) & tracks.valid[t_es]
+    ed = tracks.pixels[0, dense]
+    centre = np.array([49.7, 50.4])
+    truth = _transmural_slope(ed, annulus["forward"](ed, t_es), centre)
+    ours = _transmural_slope(ed, tracks.pixels[t_es, dense], centre)
+    assert truth > 0.1
+    assert 0.7 * truth < ours < 1.15 * truth, (ours, truth)
+
+
+def _grid_image(phase, x):
+    """Noise-free 1-1 SPAMM grid ``1 - 0.7 (1 - g)`` with an intensity ramp, (64, 64)."""
+    g = 0.25 * (1 - np.cos(phase[:, 0])) * (1 - np.cos(phase[:, 1]))
+    return (1 - 0.7 * (1 - g) + 0.002 * x[:, 0]).reshape(64, 64)
+
+
+@pytest.fixture(scope="module")
+def deformed_grid():
+    """Uniformly deformed tag grid, an oblique 10-pixel band of myocardium in it."""
+    k0 = np.array([[0.8, 0.3], [-0.3, 0.8]])
+    k = k0 @ np.linalg.inv(np.array([[1.25, 0.1], [0.0, 0.85]]))  # K = K_0 F^-1
+    jj, ii = np.mgrid[0:64, 0:64]
+    x = np.stack([ii.ravel(), jj.ravel()], 1).astype(float)
+    band = (jj - 0.3 * ii >= 22) & (jj - 0.3 * ii <= 32) & (ii > 8) & (ii < 56)
+    pts = np.stack(np.nonzero(band)[::-1], 1).astype(float)
+    return dict(k=k, x=x, band=band, pts=pts, offset=np.array([0.4, -1.1]))
+
+
+def test_local_fit_phase_is_exact_at_the_wall_boundary(deformed_grid):
+    g = deformed_grid
+    k, pts, band = g["k"], g["pts"], g["band"].astype(float)
+    image = _grid_image(g["x"] @ k.T + g["offset"], g["x"])
+    truth = pts @ k.T + g["offset"] + np.pi  # dark tag lines at phase pi
+    phase, amp, support = LocalTagFit(3.5)(image, band, pts, np.broadcast_to(k, (len(pts), 2, 2)))
+    assert support.mean() > 0.95
+    assert np.abs(wrap(phase - truth))[support].max() < 1e-3
+    np.testing.assert_allclose(amp[support], 0.7 / 4, rtol=1e-3)
+    # the Gabor phase of the same band is biased where the band truncates the window
+    gabor = phase_maps(image, k, certainty=band, sigma=3.5).phase
+    p = pts.astype(int)
+    assert np.abs(wrap(gabor[:, p[:, 1], p[:, 0]].T - truth)).max() > 0.3
+
+
+def test_local_fit_follows_phase_curvature(deformed_grid):
+    g = deformed_grid
+    k, pts, band = g["k"], g["pts"], g["band"].astype(float)
+    hess = np.array([[[0.004, 0.001], [0.001, -0.003]], [[-0.002, 0.0015], [0.0015, 0.003]]])
+
+    def phase(x):
+        d = x - 32.0
+        return x @ k.T + g["offset"] + 0.5 * np.einsum("pa,nab,pb->pn", d, hess, d)
+
+    image = _grid_image(phase(g["x"]), g["x"])
+    k_local = k[None] + np.einsum("nab,pb->pna", hess, pts - 32.0)
+    fit = LocalTagFit(3.5)
+    errors = []
+    for dk in (None, np.broadcast_to(hess, (len(pts), 2, 2, 2))):
+        ph, _, support = fit(image, band, pts, k_local, dk)
+        errors.append(np.abs(wrap(ph - phase(pts) - np.pi))[support].max())
+    assert errors[1] < 1e-3 < 0.01 < errors[0]
+
+
+def test_local_gradients_of_an_affine_map():
+    rng = np.random.default_rng(4)
+    ref = rng.uniform(0, 20, (40, 2))
+    grad = np.array([[1.2, -0.3], [0.25, 0.9]])
+    cur = ref @ grad.T + [3.0, -1.0]
+    nbr = np.argsort(np.linalg.norm(ref[:, None] - ref[None], axis=2), axis=1)[:, :8]
+    use = np.ones(nbr.shape, bool)
+    use[:, 5:] = rng.random((40, 3)) < 0.5  # neighbourhoods of unequal size
+    np.testing.assert_allclose(local_gradients(ref, cur, nbr, use),
+                               np.broadcast_to(grad, (40, 2, 2)), atol=1e-9)
+    # a point without neighbours (a sparse dense grid) or with collinear ones: NaN, no error
+    use[0, 1:] = False
+    line = np.column_stack([np.arange(40.0), 2 * np.arange(40.0)])
+    assert np.isnan(local_gradients(ref, cur, nbr, use)[0]).all()
+    assert np.isnan(local_gradients(line, line, nbr, np.ones(nbr.shape, bool))).all()
 
 
 def test_lost_contrast_is_flagged_not_dropped(annulus):
@@ -310,3 +406,21 @@ def test_track_study_concatenates_planes(phantom, phantom_tracks):
         np.testing.assert_allclose(
             plane.geometry.distance(phantom_tracks.positions[:, sel]), 0, atol=1e-9
         )
+
+
+def test_phantom_dense_tracks(phantom):
+    plane, es = phantom.study.planes[0], phantom.es_frame
+    mask = plane.labels == phantom.study.myocardium_label
+    tracks = track_plane(plane.images, mask, plane.geometry, dense_spacing=0.2)
+    dense = tracks.kind == DENSE
+    ed = tracks.pixels[0, dense]
+    truth = np.stack([phantom.apparent_inplane(0, ed, f) for f in range(tracks.n_frames)])
+    err = np.hypot(*(tracks.pixels[:, dense] - truth).transpose(2, 0, 1))[1:]
+    ok = tracks.valid[1:, dense] & np.isfinite(err)
+    assert tracks.valid[1:, dense].mean() > 0.9
+    assert np.median(err[ok]) < 0.3 and np.percentile(err[ok], 90) < 1.0
+    use = tracks.valid[es, dense] & np.all(np.isfinite(truth[es]), axis=1)
+    centre = np.argwhere(mask)[:, ::-1].mean(axis=0)
+    ours = _transmural_slope(ed[use], tracks.pixels[es, dense][use], centre)
+    true = _transmural_slope(ed[use], truth[es, use], centre)
+    assert abs(ours - true) < 0.05, (ours, true)

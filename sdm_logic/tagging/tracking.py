@@ -8,8 +8,9 @@ displacement of each pixel checked against the median of its reliable
 neighbours (outliers are searched again from that median).  The tracked pixels
 give the next frame's myocardium mask; the control points are searched from
 the dense field's prediction and smoothed in time.  Optionally
-(``dense_spacing``) a grid of the dense pixel tracks is returned as well, as
-two-direction in-plane observations.
+(``dense_spacing``) a grid of ED myocardial pixels is returned as well, as
+two-direction in-plane observations, seeded by the dense field and placed on
+local tag-model fits that keep the wall thickening (:mod:`.refine`).
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from .phase import (
     PhaseMap,
     estimate_tag_wavevectors,
     gabor_bank,
-    wrap,
 )
+from .refine import DenseRefiner, dense_grid
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
 __all__ = ["ControlTracks", "track_plane", "track_study"]
@@ -189,6 +190,7 @@ def track_plane(
     smooth_frames: int = 1,
     tag_lines: bool = True,
     dense_spacing: float | None = None,
+    dense_sigma: float = 0.5,
     max_motion: float = 1.0,
     min_tag_snr: float = 4.0,
     plane_index: int = 0,
@@ -233,6 +235,9 @@ def track_plane(
         of this step, mm (rounded to whole pixels, at least 1), as observations
         of both in-plane directions (``kind == DENSE``); grid pixels closer than
         half a step to a tag point are left out.  None: tag points only.
+    dense_sigma : float
+        Window (Gaussian standard deviation, nominal tag spacings) of the local
+        tag-model fits that place the dense tracks (see Notes).
     max_motion : float
         Largest plausible distance of myocardium from its ED mask, mm: the
         analysed region is the ED mask dilated by it (plus 2 pixels) and points
@@ -273,6 +278,14 @@ def track_plane(
     phase pair, so errors do not accumulate from frame to frame; a point found
     nowhere near its prediction keeps the prediction and is flagged invalid.
 
+    The dense tracks returned with ``dense_spacing`` start from the dense field
+    and are then placed by Newton steps on phases of local least-squares fits of
+    the grid-tag model (:mod:`~sdm_logic.tagging.refine`), which, unlike the
+    Gabor phase, are not biased where the myocardium truncates the window: they
+    keep the transmural gradient of the motion (wall thickening).  A refined
+    point more than 0.3 tag spacings from the dense field, without enough
+    myocardium in its window or without a phase match is flagged invalid.
+
     References
     ----------
     Chen et al., IEEE TMI 29(1), 2010 (Gabor bank, ref. [4] of Yu et al. 2013);
@@ -287,6 +300,8 @@ def track_plane(
         raise ParameterError(
             f"track_plane: dense_spacing must be > 0 mm or None, got {dense_spacing}"
         )
+    if not 0.2 <= dense_sigma <= 2.0:
+        raise ParameterError(f"track_plane: need 0.2 <= dense_sigma <= 2, got {dense_sigma}")
     k = _wavevectors(imgs[0], geometry, tag_spacing, tag_angles, name)
     spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
     motion_px = max_motion / float(geometry.spacing.min())
@@ -311,7 +326,7 @@ def track_plane(
     if len(ctrl) == 0:
         raise TrackingError(f"{name}: no tag intersection inside the ED myocardium mask")
     n_tag = len(ctrl)
-    sel = _dense_grid(dense, ctrl, lo, dense_spacing / float(geometry.spacing.min())) \
+    sel = dense_grid(dense, ctrl, lo, dense_spacing / float(geometry.spacing.min())) \
         if dense_spacing is not None else np.zeros(0, int)
     n_ctrl = n_tag + len(sel)
     tgt_c, tgt_d = _ed_targets(kind, direc), field.sample(dense)[0]
@@ -323,6 +338,10 @@ def track_plane(
     nbr_d = tree.query(dense, k=n_nbr + 1)[1][:, 1:] if len(dense) > 1 else np.zeros((1, 1), int)
     nbr_c = tree.query(ctrl, k=n_nbr)[1].reshape(n_tag, -1)
     nbr_s = np.concatenate([nbr_c, tree.query(dense[sel], k=n_nbr)[1].reshape(len(sel), n_nbr)])
+
+    # fewer than 3 grid points give no deformation gradient: they stay invalid
+    refiner = DenseRefiner(dense_sigma * spacing, k, frames[0], cm.astype(float), dense[sel],
+                           tol=_CONVERGED) if len(sel) >= 3 else None
 
     n_frames = imgs.shape[0]
     xd = np.empty((n_frames, len(dense), 2))
@@ -348,9 +367,12 @@ def track_plane(
         maps.append(field.pm)
         prior = ctrl + np.median((xd[t] - dense)[nbr_c], axis=1)
         x, res, amp, dev = _control_step(field, tgt_c, prior, xc[t - 1, :n_tag], k, spacing)
-        phase_s, _, amp_s = field.sample(xd[t, sel])
-        xc[t] = np.concatenate([x, xd[t, sel]])
-        resid[t] = np.concatenate([res, np.abs(wrap(tgt_d[sel] - phase_s)).max(axis=1)])
+        x_s, res_s = xd[t, sel], np.full(len(sel), np.inf)
+        if refiner is not None:
+            x_s, res_s = refiner.step(frames[t], _certainty(xd[t], cm.shape, _REACH), x_s)
+        amp_s = field.sample(x_s)[2]
+        xc[t] = np.concatenate([x, x_s])
+        resid[t] = np.concatenate([res, res_s])
         amp, dev = np.concatenate([amp, amp_s]), np.concatenate([dev, np.zeros(len(sel))])
         conf[t] = np.clip(np.min(amp / amp_ref, axis=1), 0, 1) / (1 + (dev / (0.35 * spacing)) ** 4)
         conf[t][~np.isfinite(resid[t])] = 0.0
@@ -369,19 +391,6 @@ def track_plane(
     if not return_phase:
         return tracks
     return tracks, _uncrop(maps, imgs.shape, crop)
-
-
-def _dense_grid(dense, ctrl, lo, step_px):
-    """Indices into ``dense`` (N, 2) of the pixels on the image grid of ``step_px`` pixels.
-
-    ``dense`` and ``ctrl`` are crop coordinates, ``lo`` the crop origin; pixels
-    within half a step of a tag point are left out.
-    """
-    step = max(1, int(round(step_px)))
-    full = dense.astype(int) + lo
-    on = np.flatnonzero((full[:, 0] % step == 0) & (full[:, 1] % step == 0))
-    far = cKDTree(ctrl).query(dense[on])[0] >= 0.5 * step
-    return on[far]
 
 
 def _noise_sigma(image: np.ndarray) -> float:

@@ -37,8 +37,8 @@ class ControlTracks:
         Index of the point's plane in ``study.planes``.
     kind : ndarray of shape (m,), int
         0 = tag intersection, 1 = tag-line point, 2 = dense pixel track (an ED
-        myocardial pixel followed on its phase pair, ``dense_spacing`` of
-        :func:`~sdm_logic.tagging.track_plane`).
+        myocardial pixel followed on its phase pair, placed on local tag-model
+        fits; ``dense_spacing`` of :func:`~sdm_logic.tagging.track_plane`).
     pixels : ndarray of shape (F, m, 2)
         Tracked positions as continuous ``(i, j)`` indices of the point's plane.
     """

@@ -1,0 +1,311 @@
+"""Dense pixel tracks that keep the transmural gradient: local tag-model fits.
+
+The Gabor phase at a pixel is the phase of a certainty-weighted average of the
+demodulated tag signal (normalised convolution with a constant basis).  Where
+the myocardium truncates the window, that average is centred off the pixel and
+the phase is biased by about ``(k - k_filter) . (centroid - x)``, in opposite
+directions at the endocardium and the epicardium: tracks on it under-report wall
+thickening.  Here the image around a point ``x_0`` is instead fitted by weighted
+least squares (weights: myocardium certainty times a Gaussian window) to the
+local model of a deformed 1-1 SPAMM grid,
+
+``I(x) = a + b . d + sum_n Re[c_n exp(i k_n . d)] + Re[c_+ exp(i (k_1 + k_2) . d)]
++ Re[c_- exp(i (k_1 - k_2) . d)]``, ``d = x - x_0``,
+
+with the local wave vectors ``k_n`` given.  A least-squares fit of the right
+model is unbiased for any window shape, so ``arg c_n`` is the tag phase at
+``x_0`` even at the wall boundary (normalised convolution with a larger basis,
+Knutsson & Westin 1993).  The wave vectors follow the motion: a tag phase is
+carried by the material, so ``K(x) = K_0 F^-1`` with ``K_0`` the ED wave vectors
+(the nominal grid: tags are planar when applied) and ``F`` the in-plane
+deformation gradient, here from local affine fits of the tracks of neighbouring
+points; the spatial derivative of that ``K`` field adds the phase curvature of a
+non-uniform deformation (the wall thickens more at the endocardium) to the model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .phase import wrap
+
+__all__ = ["DenseRefiner", "LocalTagFit", "dense_grid", "local_gradients", "refine_points"]
+
+_MIN_SUPPORT = 0.35  # fraction of the full window's weight a fit needs
+_RIDGE = 1e-6  # relative to the mean diagonal of the normal matrix
+
+
+def dense_grid(dense: np.ndarray, ctrl: np.ndarray, lo: np.ndarray, step_px: float) -> np.ndarray:
+    """Indices into ``dense`` (N, 2) of the pixels on the image grid of ``step_px`` pixels.
+
+    ``dense`` and ``ctrl`` (tag points) are crop coordinates, ``lo`` the crop
+    origin; pixels within half a step of a tag point are left out.
+    """
+    step = max(1, int(round(step_px)))
+    full = dense.astype(int) + lo
+    on = np.flatnonzero((full[:, 0] % step == 0) & (full[:, 1] % step == 0))
+    far = cKDTree(ctrl).query(dense[on])[0] >= 0.5 * step
+    return on[far]
+
+
+class LocalTagFit:
+    """Weighted least-squares fits of the local grid-tag model around points.
+
+    Parameters
+    ----------
+    sigma : float
+        Gaussian window standard deviation, pixels (truncated at 2 sigma).
+    """
+
+    def __init__(self, sigma: float) -> None:
+        self.sigma = float(sigma)
+        self.radius = 2.0 * self.sigma
+        r = int(np.ceil(self.radius))
+        oj, oi = np.mgrid[-r : r + 1, -r : r + 1]
+        off = np.stack([oi.ravel(), oj.ravel()], 1)
+        # offsets from the rounded centre that cover the window of any centre in its pixel
+        self.offsets = off[np.hypot(*off.T) <= self.radius + 0.75]
+        inner = off[np.hypot(*off.T) <= self.radius]
+        self.full_weight = float(np.sum(np.exp(-0.5 * np.sum(inner**2, 1) / self.sigma**2)))
+
+    def __call__(
+        self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray,
+        dk: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fit the model around points ``x`` with wave vectors ``k``.
+
+        Parameters
+        ----------
+        image : ndarray of shape (rows, cols)
+            Tagged magnitude image.
+        certainty : ndarray of shape (rows, cols)
+            Pixel weights in [0, 1] (the myocardium).
+        x : ndarray of shape (N, 2)
+            Window centres ``(i, j)``, pixels.
+        k : ndarray of shape (N, 2, 2)
+            Local wave vectors (row n for tag direction n), rad/pixel.
+        dk : ndarray of shape (N, 2, 2, 2), optional
+            Their spatial derivatives ``d k[n, a] / d x_b`` (symmetrised: the
+            phase Hessians), rad/pixel^2; the model phase is then
+            ``k_n . d + d^T H_n d / 2``.
+
+        Returns
+        -------
+        phase : ndarray of shape (N, 2)
+            Tag phases at ``x``, rad, in the sign convention of the Gabor phase
+            (the argument of the ``exp(+i k . x)`` component).
+        amplitude : ndarray of shape (N, 2)
+            Tag modulation amplitudes ``|c_n|``, image units.
+        support : ndarray of shape (N,), bool
+            Whether the window held enough myocardium for a well-posed fit
+            (phases without support are not meaningful).
+        """
+        rows, cols = image.shape
+        f32 = np.float32
+        base = np.round(x).astype(int)
+        pi = base[:, :1] + self.offsets[None, :, 0]
+        pj = base[:, 1:] + self.offsets[None, :, 1]
+        di = (pi - x[:, :1]).astype(f32)
+        dj = (pj - x[:, 1:]).astype(f32)
+        inside = (pi >= 0) & (pi < cols) & (pj >= 0) & (pj < rows)
+        flat = np.clip(pj, 0, rows - 1) * cols + np.clip(pi, 0, cols - 1)
+        r2 = di * di + dj * dj
+        window = np.exp(f32(-0.5 / self.sigma**2) * r2) * (r2 <= f32(self.radius**2))
+        w = np.where(inside, certainty.ravel()[flat].astype(f32), f32(0)) * window
+        support = w.sum(axis=1) >= _MIN_SUPPORT * self.full_weight
+        w[~support] = window[~support]  # keeps the algebra well-posed; flagged by ``support``
+        basis = np.empty((len(x), 11, pi.shape[1]), f32)
+        basis[:, 0], basis[:, 1], basis[:, 2] = 1.0, di, dj
+        kk = k.astype(f32)
+        if dk is not None:
+            hess = (0.25 * (dk + dk.transpose(0, 1, 3, 2))).astype(f32)  # H / 2
+            dii, dij, djj = di * di, 2 * di * dj, dj * dj
+        for n in range(2):
+            theta = di * kk[:, n, :1] + dj * kk[:, n, 1:]
+            if dk is not None:
+                theta += hess[:, n, :1, 0] * dii + hess[:, n, :1, 1] * dij + hess[:, n, 1:, 1] * djj
+            np.cos(theta, out=basis[:, 3 + 2 * n])
+            np.sin(theta, out=basis[:, 4 + 2 * n])
+        c1, s1, c2, s2 = basis[:, 3], basis[:, 4], basis[:, 5], basis[:, 6]
+        cc, ss, sc, cs = c1 * c2, s1 * s2, s1 * c2, c1 * s2
+        basis[:, 7], basis[:, 8] = cc - ss, sc + cs  # k_1 + k_2
+        basis[:, 9], basis[:, 10] = cc + ss, sc - cs  # k_1 - k_2
+        sw = np.sqrt(w)
+        basis *= sw[:, None, :]
+        a = (basis @ basis.transpose(0, 2, 1)).astype(float)
+        rhs = (basis @ (sw * image.ravel()[flat].astype(f32))[..., None]).astype(float)
+        a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / 11)[:, None, None] * np.eye(11)
+        coef = np.linalg.solve(a, rhs)[..., 0]
+        c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]  # a cos + b sin = Re[(a - i b) exp(i theta)]
+        return np.angle(c), np.abs(c), support
+
+
+def refine_points(
+    fit: LocalTagFit,
+    image: np.ndarray,
+    certainty: np.ndarray,
+    seed: np.ndarray,
+    k: np.ndarray,
+    target: np.ndarray,
+    nominal: np.ndarray,
+    *,
+    dk: np.ndarray | None = None,
+    n_iter: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Newton search for the positions whose locally fitted phase pair is ``target``.
+
+    Steps ``x += K^-1 wrap(target - phase(x))``, at most a quarter tag spacing.
+
+    Parameters
+    ----------
+    fit : LocalTagFit
+    image, certainty : ndarray of shape (rows, cols)
+        The frame and its myocardium weights.
+    seed : ndarray of shape (N, 2)
+        Start positions ``(i, j)``, pixels.
+    k : ndarray of shape (N, 2, 2)
+        Local wave vectors (non-singular), rad/pixel.
+    target : ndarray of shape (N, 2)
+        Phase pairs sought, rad.
+    nominal : ndarray of shape (2, 2)
+        Nominal wave vectors (rows), rad/pixel: the step limit.
+    dk : ndarray of shape (N, 2, 2, 2), optional
+        Wave-vector derivatives (see :class:`LocalTagFit`).
+    n_iter : int
+        Newton iterations.
+
+    Returns
+    -------
+    x : ndarray of shape (N, 2)
+        Positions, pixels.
+    residual : ndarray of shape (N,)
+        Largest wrapped phase difference at ``x``, rad; inf without support.
+    """
+    x = np.array(seed, float)
+    max_step = 0.25 * 2 * np.pi / np.hypot(*nominal.T).min()
+    for it in range(n_iter + 1):
+        phase, _, support = fit(image, certainty, x, k, dk)
+        r = wrap(target - phase)
+        if it == n_iter:
+            break
+        step = np.linalg.solve(k, r[..., None])[..., 0]
+        norm = np.hypot(*step.T)
+        x += step * np.minimum(1.0, max_step / np.maximum(norm, 1e-12))[:, None]
+    return x, np.where(support, np.abs(r).max(axis=1), np.inf)
+
+
+def local_gradients(
+    ref: np.ndarray, cur: np.ndarray, nbr: np.ndarray, use: np.ndarray
+) -> np.ndarray:
+    """Gradients ``d cur / d ref`` by local affine least squares over neighbours.
+
+    Parameters
+    ----------
+    ref : ndarray of shape (N, 2)
+        Positions of the points.
+    cur : ndarray of shape (N, ...)
+        A quantity carried by them (their positions in another frame: the
+        deformation gradient).
+    nbr : ndarray of shape (N, K), int
+        Each point's neighbours (itself included).
+    use : ndarray of shape (N, K), bool
+        Which entries of ``nbr`` count (at least 3, not collinear in ``ref``).
+
+    Returns
+    -------
+    gradient : ndarray of shape (N, ..., 2)
+        NaN for points whose used neighbours are fewer than 3 or collinear.
+    """
+    w = use.astype(float)[..., None]
+    wn = w / w.sum(axis=1, keepdims=True)
+    r = ref[nbr]
+    dr = r - np.sum(wn * r, axis=1, keepdims=True)
+    c = cur[nbr].reshape(*nbr.shape, -1)
+    dc = c - np.sum(wn * c, axis=1, keepdims=True)
+    wdr = w * dr
+    moment = wdr.transpose(0, 2, 1) @ dr
+    trace = np.trace(moment, axis1=1, axis2=2)
+    # fewer than 3 neighbours or collinear ones: no gradient (NaN)
+    flat = np.linalg.det(moment) <= 1e-9 * trace**2
+    moment = np.where(flat[:, None, None], np.eye(2), moment)
+    grad = (dc.transpose(0, 2, 1) @ wdr) @ np.linalg.inv(moment)
+    grad[flat] = np.nan
+    return grad.reshape(*cur.shape, 2)
+
+
+class DenseRefiner:
+    """Frame-by-frame placement of dense tracks on locally fitted phases.
+
+    Each frame, a point starts from its position in the robust (Gabor) dense
+    field plus its last accepted correction; the wave vectors and their
+    derivatives come from the deformation gradients of these starts over the
+    point's neighbours; Newton steps then find the position of its ED phase
+    pair.  A point whose result lies more than ``max_jump`` tag spacings from
+    the robust position, whose window holds too little myocardium or whose phase
+    pair is not matched is rejected (residual inf) and keeps the robust position.
+
+    Parameters
+    ----------
+    sigma : float
+        Window of the local fits, pixels.
+    nominal : ndarray of shape (2, 2)
+        Nominal wave vectors, rad/pixel: the ED tag grid.
+    image : ndarray of shape (rows, cols)
+        The ED frame.
+    certainty : ndarray of shape (rows, cols)
+        ED myocardium weights.
+    points : ndarray of shape (N, 2)
+        ED positions ``(i, j)`` of the points, pixels (N >= 3, not collinear).
+    radius : float
+        Neighbourhood of the deformation-gradient fits, nominal tag spacings
+        (at least 1.5 times the points' spacing).
+    max_jump : float
+        Largest accepted distance from the robust position, nominal tag spacings.
+    tol : float
+        Largest accepted phase residual, rad.
+    """
+
+    def __init__(self, sigma, nominal, image, certainty, points, *, radius=1.0,
+                 max_jump=0.3, tol=0.35) -> None:
+        self.tol = float(tol)
+        self.fit = LocalTagFit(sigma)
+        self.nominal = np.asarray(nominal, float)
+        self.points = np.asarray(points, float)
+        n = len(self.points)
+        self.k0 = np.broadcast_to(self.nominal, (n, 2, 2))
+        self.k = self.k0.copy()
+        self.target, _, self.ok = self.fit(image, certainty, self.points, self.k0)
+        spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
+        tree = cKDTree(self.points)
+        step = float(np.median(tree.query(self.points, k=2)[0][:, 1]))
+        reach = max(radius * spacing, 1.5 * step)
+        count = max(len(c) for c in tree.query_ball_point(self.points, reach))
+        dist, self.nbr = tree.query(self.points, k=count, distance_upper_bound=reach)
+        self.nbr, dist = self.nbr.reshape(n, -1), dist.reshape(n, -1)
+        self.use = np.isfinite(dist)
+        self.nbr[~self.use] = 0
+        self.max_jump = max_jump * spacing
+        self.offset = np.zeros_like(self.points)
+
+    def step(
+        self, image: np.ndarray, certainty: np.ndarray, robust: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Refined positions (N, 2) and phase residuals (N,) (inf: rejected) in one frame.
+
+        ``robust`` (N, 2) holds the points' positions in the robust dense field.
+        """
+        start = robust + self.offset
+        grad = local_gradients(self.points, start, self.nbr, self.use)
+        sane = np.all(np.isfinite(grad), axis=(1, 2)) & (np.abs(np.linalg.det(grad)) > 0.1)
+        inv = np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
+        k = np.where(sane[:, None, None], self.k0 @ inv, self.k)
+        # d k / d x: the fit of k over the neighbours' ED positions, times dX/dx = F^-1
+        dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)
+        dk = np.where(sane[:, None, None, None], dk, 0.0)
+        x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,
+                               dk=dk)
+        good = self.ok & (res < self.tol) & (np.hypot(*(x - robust).T) <= self.max_jump)
+        self.k = np.where(good[:, None, None], k, self.k)
+        self.offset = np.where(good[:, None], x - robust, self.offset)
+        return np.where(good[:, None], x, robust), np.where(good, res, np.inf)
