@@ -77,21 +77,23 @@ def _solver_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=float, default=None, help="sparsity weight gamma, mm")
     p.add_argument("--group", action="store_true", help="group sparsity per control point")
     p.add_argument(
-        "--dense-spacing", type=_dense_spacing, default=argparse.SUPPRESS, metavar="MM|none",
+        "--dense-spacing", default=argparse.SUPPRESS, metavar="MM|none",
         help="grid step of the dense pixel tracks, mm (default 0.3; none = tag points only)",
     )
 
 
 def _dense_spacing(text: str) -> float | None:
+    """``--dense-spacing``: a step in mm, or ``none``; SDMParameters checks the range."""
+    from .errors import ParameterError
+
     if text.strip().lower() == "none":
         return None
     try:
-        value = float(text)
+        return float(text)
     except ValueError:
-        value = float("nan")
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a step > 0 mm or 'none', got {text!r}")
-    return value
+        raise ParameterError(
+            f"--dense-spacing: expected a step in mm or 'none', got {text!r}"
+        ) from None
 
 
 def _parameters(args: argparse.Namespace):
@@ -101,7 +103,7 @@ def _parameters(args: argparse.Namespace):
     given = {"method": args.method, "lam": args.lam, "gamma": args.gamma, "group": args.group}
     given = {k: v for k, v in given.items() if v is not None}
     if hasattr(args, "dense_spacing"):  # absent unless given
-        given["dense_spacing"] = args.dense_spacing
+        given["dense_spacing"] = _dense_spacing(args.dense_spacing)
     return SDMParameters(**given)
 
 

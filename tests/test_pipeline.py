@@ -130,7 +130,19 @@ def _bad_inputs(tmp_path: Path, p: dict) -> dict[str, list]:
         "NaN": base + ["--sa", nan_img, "--labels", p["sa_labels"]],
         "unreadable": base + ["--sa", broken, "--labels", p["sa_labels"]],
         "missing": base + ["--sa", tmp_path / "nope.nii.gz", "--labels", p["sa_labels"]],
+        "bad dense spacing": base + ["--sa", p["sa"], "--labels", p["sa_labels"],
+                                     "--dense-spacing", "-0.3"],
     }
+
+
+def test_cli_dense_spacing_option():
+    from sdm_logic.cli import _parameters, build_parser
+
+    args = ["run", "--sa", "a", "--labels", "b", "--out", "c"]
+    parse = build_parser().parse_args
+    assert _parameters(parse(args)).dense_spacing == SDMParameters().dense_spacing == 0.3
+    assert _parameters(parse([*args, "--dense-spacing", "none"])).dense_spacing is None
+    assert _parameters(parse([*args, "--dense-spacing", "0.2"])).dense_spacing == 0.2
 
 
 def test_cli_bad_inputs_one_line_exit_2(tmp_path, phantom_files, capsys):
