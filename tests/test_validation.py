@@ -20,7 +20,7 @@ from sdm_logic.validation import (
     synthetic_lv,
     write_validation,
 )
-from sdm_logic.validation.fast import fista_l1l2
+from sdm_logic.validation.fast import admm_l1, fista_l1l2
 from sdm_logic.validation.synthetic import _draw
 
 FINDINGS_SAMPLES = 20
@@ -168,6 +168,17 @@ def test_fista_reaches_the_minimiser_of_fit(small, factor):
     assert objective(out) == pytest.approx(objective(ref.outliers), rel=1e-8)
 
 
+@pytest.mark.parametrize("factor", [0.2, 1.0, 20.0], ids=lambda f: f"lam_x{f}")
+def test_admm_l1_on_the_shared_factorization_solves_eq4(small, factor):
+    """Eq. 4 with weight lam on a system factorized at lambda = 1 equals ``fit`` at lam."""
+    lv, sdm, system, targets = small
+    lam = factor * sdm.default_gamma()
+    pos, _, converged = admm_l1(system, sdm.points, targets, lam, tol=1e-8, max_iter=100000)
+    ref = sdm.fit(lv.control_idx, targets, method="l1", lam=lam, tol=1e-8, max_iter=100000)
+    assert converged and ref.converged and system.lam == 1.0
+    np.testing.assert_allclose(pos, ref.positions, rtol=0, atol=1e-4)
+
+
 # --------------------------------------------------------------------------- findings of Fig. 2
 
 
@@ -212,14 +223,46 @@ def test_b_error_vs_noise(result):
     assert np.all(np.diff(mean["l1"]) > 0) and np.all(np.diff(mean["l1l2"]) > 0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="paper: SDM-L1 best at the lowest noise; here SDM-L1+L2 "
-    "stays below SDM-L1 even at sigma = 0 (see the report)",
-)
 def test_b_l1_best_at_lowest_noise(result):
     b = result.experiments["noise"]
-    assert b.stats("l1")["mean"][0] < b.stats("l1l2")["mean"][0]
+    assert b.values[0] == 0 and result.l1_lam == pytest.approx(result.default_gamma)
+    mean = {m: b.stats(m)["mean"][0] for m in ("ldm", "l1", "l1l2")}
+    assert mean["l1"] < mean["l1l2"] < mean["ldm"]
+
+
+def test_errors_scale_with_the_length_unit():
+    """Lengths x 8 give errors x 8 with SDM-L1's weight lam x gamma (a length); a
+    fixed weight (1 in every unit) is another SDM-L1 in every unit.  A power of two
+    keeps every rounding, hence the k-NN ties among equidistant points, the same."""
+    small = dict(
+        samples=3,
+        seed=5,
+        gamma_factors=(0.1, 1.0, 10.0),
+        noise_levels=(0.0, 0.1),
+        outlier_counts=(0, 5),
+    )
+    mm = LVShape(spacing=0.5)
+    big = LVShape(**{k: 8 * v for k, v in vars(mm).items() if k != "control_fraction"})
+    runs = {
+        (c, l1_lam): run_validation(
+            ValidationSettings(
+                **small,
+                shape=mm if c == 1 else big,
+                perturbation=Perturbation(translation=0.5 * c),
+                l1_lam=l1_lam,
+            ),
+            progress=False,
+        )
+        for c in (1, 8)
+        for l1_lam in (None, 1.0)
+    }
+    for name, ex in runs[1, None].experiments.items():
+        for m, err in ex.errors.items():
+            np.testing.assert_allclose(
+                runs[8, None].experiments[name].errors[m], 8 * err, rtol=1e-9
+            )
+    l1 = [runs[c, 1.0].experiments["noise"].errors["l1"] / c for c in (1, 8)]
+    assert np.abs(l1[1] / l1[0] - 1).max() > 0.1
 
 
 def test_c_error_vs_outliers(result):
@@ -284,6 +327,8 @@ def test_bad_settings_are_refused():
         ValidationSettings(seed=-1)
     with pytest.raises(ParameterError, match="gamma_factors"):
         ValidationSettings(gamma_factors=(0.5, 2.0))
+    with pytest.raises(ParameterError, match="l1_lam"):
+        ValidationSettings(l1_lam=0.0)
     with pytest.raises(ParameterError, match="exceed"):
         run_validation(ValidationSettings(samples=2, outlier_counts=(0, 10_000)), progress=False)
 

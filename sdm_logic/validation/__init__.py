@@ -21,7 +21,10 @@ displacement in a uniformly random direction with length
 ``U(outlier_range) x`` the median neighbour distance.  LDM (Eq. 3), SDM-L1
 (Eq. 4) and SDM-L1+L2 (Eq. 5) reconstruct all points from the corrupted
 control points; the error of a sample is the mean Euclidean distance of the
-non-control points to their true positions (mm).
+non-control points to their true positions (mm).  LDM and SDM-L1+L2 use the
+stiffness ``lambda = lam``; in Eq. 4 ``lambda`` is a length, and SDM-L1 uses
+``lam x gamma`` (the weight of Eq. 5 on residuals beyond ``gamma / 2``; see
+:class:`ValidationSettings`), so that every error scales with the length unit.
 
 The three experiments of Fig. 2 vary one factor at a time: (a) ``gamma`` of
 SDM-L1+L2 (LDM and SDM-L1 as reference lines), (b) the noise ``sigma`` at a

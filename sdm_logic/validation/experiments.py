@@ -10,10 +10,17 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..solver import METHODS, SparseDeformableModel
-from .fast import fista_l1l2
+from .fast import admm_l1, fista_l1l2
 from .synthetic import LVShape, Perturbation, SyntheticLV, _draw, _Draws, synthetic_lv
 
 __all__ = ["ValidationSettings", "Experiment", "ValidationResult", "run_validation"]
+
+L1_ADMM_PENALTY = 0.5
+"""``rho / 2`` of SDM-L1's ADMM (dimensionless, like ``lam``; it sets only the
+speed).  Measured on experiment (b), 1000 samples at sigma = 0, 0.1, 0.2 and
+0.4 x the neighbour distance: 362 iterations in all, against 577 at 1 (the
+factorization of LDM and SDM-L1+L2); ``rho / 2 = l1_lam`` (the solver's
+choice, 0.05 mm) took about 400 per setting (50 samples)."""
 
 
 def _default_gamma_factors() -> tuple[float, ...]:
@@ -31,7 +38,19 @@ class ValidationSettings:
     seed : int
         Seed of every random draw.
     lam : float
-        Stiffness weight ``lambda`` of all three models.
+        Stiffness weight ``lambda`` of LDM and SDM-L1+L2 (Eq. 3 and 5, where
+        it is dimensionless).
+    l1_lam : float, optional
+        Weight ``lambda`` of SDM-L1 (Eq. 4), mm.  In Eq. 4 ``lambda`` weighs a
+        length against the squared length ``||K T||^2``, so it is a length and
+        ``1`` means another model in every length unit.  Default
+        ``lam x`` the default ``gamma``: minimising Eq. 5 over ``e`` leaves
+        ``lam`` times the Huber loss of the residual, which beyond ``gamma / 2``
+        is ``lam gamma |r|`` (less a constant), Eq. 4 with weight ``lam gamma``
+        (the paper's "lambda large, gamma small" limit).  SDM-L1 and SDM-L1+L2
+        then pull equally on gross errors and differ only in how they weigh
+        residuals below ``gamma / 2``, and the experiments do not depend on the
+        length unit.
     neighbors : int
         ``k`` of the neighbour graph.
     noise : float
@@ -53,7 +72,9 @@ class ValidationSettings:
         Iteration cap of SDM-L1 and SDM-L1+L2.
     accelerated : bool
         Solve SDM-L1+L2 with :func:`~sdm_logic.validation.fast.fista_l1l2` (same
-        minimiser, far fewer iterations at small ``gamma``) instead of
+        minimiser, far fewer iterations at small ``gamma``) and SDM-L1 with
+        :func:`~sdm_logic.validation.fast.admm_l1` (same minimiser, ADMM penalty
+        :data:`L1_ADMM_PENALTY` from a second factorization) instead of
         :meth:`~sdm_logic.solver.SparseDeformableModel.fit`.
     shape : LVShape
     perturbation : Perturbation
@@ -62,6 +83,7 @@ class ValidationSettings:
     samples: int = 1000
     seed: int = 0
     lam: float = 1.0
+    l1_lam: float | None = None
     neighbors: int = 12
     noise: float = 0.1
     outliers: int = 10
@@ -87,6 +109,8 @@ class ValidationSettings:
             raise ParameterError("gamma_factors must be > 0 and include 1 (the default gamma)")
         if not (self.tol > 0 and self.max_iter >= 1 and self.lam > 0):
             raise ParameterError("tol and lam must be > 0 and max_iter >= 1")
+        if self.l1_lam is not None and not self.l1_lam > 0:
+            raise ParameterError(f"l1_lam must be > 0 (mm) or None, got {self.l1_lam}")
 
 
 @dataclass
@@ -153,6 +177,8 @@ class ValidationResult:
         The paper's default ``gamma`` (0.1 x neighbour distance), mm.
     default_sigma : float
         Default noise ``sigma``, mm.
+    l1_lam : float
+        Weight ``lambda`` of SDM-L1 used, mm.
     experiments : dict of str to Experiment
     seconds : float
         Wall time of the run.
@@ -164,6 +190,7 @@ class ValidationResult:
     neighbor_distance: float
     default_gamma: float
     default_sigma: float
+    l1_lam: float
     experiments: dict[str, Experiment]
     seconds: float
 
@@ -184,6 +211,8 @@ class ValidationResult:
             "default_gamma_mm": self.default_gamma,
             "default_sigma_mm": self.default_sigma,
             "default_outliers": self.settings.outliers,
+            "lam": self.settings.lam,
+            "l1_lam_mm": self.l1_lam,
             "seconds": self.seconds,
             "gamma": {
                 "minimum_gamma_mm": float(a.values[i_min]),
@@ -246,9 +275,11 @@ class _Runner:
         lv: SyntheticLV,
         system: Any,
         settings: ValidationSettings,
+        l1: tuple[Any, float],
         bar: Any,
     ) -> None:
         self.sdm, self.lv, self.system, self.settings, self.bar = sdm, lv, system, settings, bar
+        self.l1_system, self.l1_lam = l1
 
     def run(
         self,
@@ -263,14 +294,24 @@ class _Runner:
             positions, _, n_iter, converged = fista_l1l2(
                 self.system, self.sdm.points, targets, gamma, tol=s.tol, max_iter=s.max_iter
             )
+        elif method == "l1" and s.accelerated:
+            positions, n_iter, converged = admm_l1(
+                self.l1_system,
+                self.sdm.points,
+                targets,
+                self.l1_lam,
+                tol=s.tol,
+                max_iter=s.max_iter,
+            )
         else:
+            lam = self.l1_lam if method == "l1" else s.lam
             fit = self.sdm.fit(
                 self.lv.control_idx,
                 targets,
                 method=method,
-                lam=s.lam,
+                lam=lam,
                 gamma=gamma,
-                system=self.system,
+                system=self.system if lam == s.lam else None,
                 tol=s.tol,
                 max_iter=s.max_iter,
             )
@@ -317,13 +358,16 @@ def run_validation(
     sdm = SparseDeformableModel(lv.points, neighbors=s.neighbors)
     d, gamma0 = sdm.graph.median_distance, sdm.default_gamma()
     sigma0 = s.noise * d
+    l1_lam = s.lam * gamma0 if s.l1_lam is None else s.l1_lam
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=_n_fits(s), desc="validate", unit="fit")
     try:
-        runner = _Runner(sdm, lv, sdm.system(lv.control_idx, lam=s.lam, dense=True), s, bar)
+        system = sdm.system(lv.control_idx, lam=s.lam, dense=True)
+        l1_system = sdm.system(lv.control_idx, lam=L1_ADMM_PENALTY, dense=True)
+        runner = _Runner(sdm, lv, system, s, (l1_system, l1_lam), bar)
         seeds = np.random.SeedSequence(s.seed).spawn(3)
         draw = [
             _draw(lv, s.samples, k, d, s.perturbation, sd)
@@ -356,7 +400,7 @@ def run_validation(
         if bar is not None:
             bar.close()
     return ValidationResult(
-        s, len(lv.points), m, d, gamma0, sigma0, experiments, time.perf_counter() - start
+        s, len(lv.points), m, d, gamma0, sigma0, l1_lam, experiments, time.perf_counter() - start
     )
 
 

@@ -1,4 +1,4 @@
-"""Fast path of the validation: SDM-L1+L2 solved faster for many samples.
+"""Fast path of the validation: SDM-L1+L2 and SDM-L1 solved faster for many samples.
 
 Kept apart from the solver on purpose: it computes exactly what
 :meth:`~sdm_logic.solver.SparseDeformableModel.fit` computes (tested against
@@ -10,6 +10,9 @@ thousands of samples per setting.
   the paper's alternation step; the momentum changes only how fast the unique
   minimiser is reached, which matters for small ``gamma`` where the plain
   scheme needs thousands of iterations.
+- :func:`admm_l1` solves Eq. 4 with any weight ``lam`` by the solver's own
+  ADMM, with the penalty taken from the factorization it is given instead of
+  from ``lam`` (the solver's ``rho / 2 = lam`` is slow for small ``lam``).
 """
 
 from __future__ import annotations
@@ -17,9 +20,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..solver import NormalSystem
-from ..solver.iterations import shrink
+from ..solver.iterations import shrink, solve_l1
 
-__all__ = ["fista_l1l2"]
+__all__ = ["fista_l1l2", "admm_l1"]
+
+
+def _observations(system: NormalSystem, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Observed control displacements ``Y`` (3m, S), one column per sample, mm."""
+    disp = np.asarray(targets, dtype=float) - points[system.control_idx]
+    return np.ascontiguousarray(np.transpose(disp, (1, 2, 0)).reshape(-1, len(disp)))
 
 
 def fista_l1l2(
@@ -71,8 +80,7 @@ def fista_l1l2(
     ----------
     Yu et al., IPMI 2013, Eq. 5-8; Beck and Teboulle, SIAM J. Imaging Sci. 2009.
     """
-    disp = np.asarray(targets, dtype=float) - points[system.control_idx]
-    Y = np.ascontiguousarray(np.transpose(disp, (1, 2, 0)).reshape(-1, len(disp)))
+    Y = _observations(system, points, targets)
     limit = 1e-2 * tol * np.sqrt(Y.shape[0]) * np.maximum(np.abs(Y).max(axis=0), 1e-12)
     e = np.zeros_like(Y)
     w = e
@@ -91,3 +99,55 @@ def fista_l1l2(
         e, t = e_new, t_new
     outliers = np.transpose(e.reshape(-1, 3, e.shape[1]), (2, 0, 1))
     return points + system.displacements(Y + e), outliers, n_iter, converged
+
+
+def admm_l1(
+    system: NormalSystem,
+    points: np.ndarray,
+    targets: np.ndarray,
+    lam: float,
+    *,
+    tol: float,
+    max_iter: int,
+) -> tuple[np.ndarray, int, bool]:
+    """Positions minimising Eq. 4, ``||K T||^2 + lam ||D_c T - V'_c||_1``, for many samples.
+
+    ADMM on ``z = D_c T - V'_c`` with penalty ``rho`` has the T-step
+    ``min ||K T||^2 + (rho / 2) ||D_c T - V'_c - z + u||^2`` and the z-step
+    ``shrink(., lam / rho)``.  :func:`~sdm_logic.solver.iterations.solve_l1`
+    takes ``rho / 2`` from the factorization's stiffness ``system.lam``, so
+    giving it the entry weight ``lam / system.lam`` solves Eq. 4 with weight
+    ``lam`` and ``rho / 2 = system.lam`` (same minimiser; the penalty only sets
+    the speed: see :data:`~sdm_logic.validation.experiments.L1_ADMM_PENALTY`).
+
+    Parameters
+    ----------
+    system : NormalSystem
+        Factorized system of a fully observed control set (any ``lam``).
+    points : ndarray of shape (n, 3)
+        Reference positions, mm.
+    targets : ndarray of shape (S, m, 3)
+        Observed control positions, mm.
+    lam : float
+        Weight of the L1 term of Eq. 4, mm (> 0).
+    tol : float
+        Relative tolerance (the solver's ADMM stopping rule).
+    max_iter : int
+        Iteration cap.
+
+    Returns
+    -------
+    positions : ndarray of shape (S, n, 3)
+        Deformed positions, mm.
+    n_iter : int
+        Iterations run.
+    converged : bool
+        Whether the stopping rule was met.
+
+    References
+    ----------
+    Yu et al., IPMI 2013, Eq. 4; Boyd et al., Found. Trends Mach. Learn. 2011, Sec. 6.
+    """
+    Y = _observations(system, points, targets)
+    sol = solve_l1(system, Y, lam / system.lam, None, tol=tol, max_iter=max_iter)
+    return points + system.displacements(sol.S), len(sol.energy), sol.converged

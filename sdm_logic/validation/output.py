@@ -117,6 +117,8 @@ def plot_experiment(ax: Axes, result: ValidationResult, ex: Experiment) -> None:
         st = ex.stats(method)
         ref = ex.name == "gamma" and method != "l1l2"
         label = LABELS[method] + (" (reference)" if ref else "")
+        if method == "l1":
+            label += f", $\\lambda$ = {result.l1_lam:.3f} mm"
         ax.plot(
             x, st["mean"], "--" if ref else "-o", color=COLORS[method], label=label, ms=3.5, lw=1.6
         )
