@@ -212,6 +212,19 @@ def test_frames_share_one_factorization(problem, rng):
         assert np.abs(one.positions - both.positions[f]).max() < 1e-4
 
 
+@pytest.mark.parametrize("partial", [False, True])
+def test_reweighted_fit_equals_a_new_factorization(problem, rng, partial):
+    """``H_mu`` from the ``lam`` factorization equals the fit factorized with ``mu``."""
+    pts, idx = problem
+    basis = random_bases(rng, len(idx), 2) if partial else None
+    sdm = SparseDeformableModel(pts)
+    system = sdm.system(idx, lam=2.0, basis=basis, dense=True)
+    S = rng.normal(size=(system.q, 3))
+    for mu in (0.3, 7.0):
+        direct = sdm.system(idx, lam=mu, basis=basis, dense=True).predict(S)
+        assert np.abs(system.reweighted(mu)(S) - direct).max() <= 1e-8 * np.abs(direct).max()
+
+
 @pytest.mark.parametrize("k", [1, 2, 3])
 def test_observation_operator_equals_elimination(problem, rng, k):
     """``H_q S`` (formed once) equals the fit with the unseen components eliminated."""
@@ -234,9 +247,12 @@ def test_dense_and_solve_paths_agree(problem, rng):
     pts, idx = problem
     sdm = SparseDeformableModel(pts)
     targets = affine_map(pts[idx]) + rng.normal(0, 0.05, (len(idx), 3))
+    # the dense path rebalances the ADMM penalty, the solve path cannot: same optimum
     fits = [
-        sdm.fit(idx, targets, method="l1", system=sdm.system(idx, dense=d)) for d in (True, False)
+        sdm.fit(idx, targets, method="l1", system=sdm.system(idx, dense=d), tol=1e-12)
+        for d in (True, False)
     ]
+    assert fits[0].n_iter < fits[1].n_iter
     assert np.abs(fits[0].positions - fits[1].positions).max() < 1e-9
 
 

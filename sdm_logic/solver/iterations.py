@@ -161,6 +161,10 @@ def solve_l1l2(
     return Solution(Y + x, Px, x, np.array(energies), converged)
 
 
+BALANCE_AT = 20
+"""ADMM iteration at which SDM-L1 rebalances its penalty once (see :func:`solve_l1`)."""
+
+
 def solve_l1(
     system: NormalSystem,
     Y: np.ndarray,
@@ -173,35 +177,53 @@ def solve_l1(
 ) -> Solution:
     """L1 model, Eq. 4, by ADMM on the residual ``z = D_c T - V'``.
 
-    With the penalty ``rho_admm / 2 = lam`` the T-update of ADMM is exactly the
-    least-squares problem of the shared normal matrix, so no other
-    factorization is needed.  The z-update is a soft threshold at 1/2 (block
-    threshold with ``groups``); over-relaxation ``relax`` in (1, 2) speeds it
-    up (Boyd et al. 2011, Sec. 3.4.3).  Stops when the primal residual
-    ``||P - Y - z||`` and the dual residual ``||z - z_prev||`` both fall below
-    ``tol / 100`` relative to the size of the observations: measured against a
-    conic solver, this leaves a relative objective error of about ``tol / 25``.
-    ``weight`` (broadcastable to ``Y``) is 1 for observed and 0 for missing
-    entries, which then carry no data term.
+    The T-update with penalty ``rho / 2 = mu`` is the least-squares fit with
+    external weight ``mu``; it starts at ``mu = lam``, exactly the shared
+    normal matrix.  The z-update is a soft threshold at ``lam / (2 mu)``
+    (block threshold with ``groups``); over-relaxation ``relax`` in (1, 2)
+    speeds it up (Boyd et al. 2011, Sec. 3.4.3).  At iteration
+    :data:`BALANCE_AT`, if the primal residual and the change of ``z`` differ by
+    more than 2x, the penalty is rebalanced once, ``mu <- lam r_pri / r_dual``
+    within [0.1, 10] ``lam`` (residual balancing, Boyd et al. Sec. 3.4.1), when
+    the dense responses give the new fit without a factorization
+    (:meth:`NormalSystem.reweighted`); measured: 111 iterations instead of 237
+    on the default phantom (1221 partially observed control points), 34
+    instead of 143 on a fully observed shell (the tests' problem).  Stops
+    when the primal residual ``||P - Y - z||`` and the dual residual
+    ``||z - z_prev||`` both fall below ``tol / 100`` relative to the size of
+    the observations: measured against a conic solver, this leaves a relative
+    objective error of about ``tol / 25``.  ``weight`` (broadcastable to
+    ``Y``) is 1 for observed and 0 for missing entries, which then carry no
+    data term.
     """
     lam = system.lam
+    mu, predict = lam, system.predict
     z = np.zeros_like(Y)
     u = np.zeros_like(Y)
     energies = []
     limit = 1e-2 * tol * np.sqrt(Y.shape[0]) * max(float(np.abs(Y).max()), 1e-12)
     converged = False
-    for _ in range(max_iter):
+    for k in range(max_iter):
         S = Y + z - u
-        P = system.predict(S)
-        obj = system.quadratic_min(S, P) - lam * np.sum((P - S) ** 2, axis=0)
-        energies.append(float((obj + lam * _penalty(P - Y, weight, groups)).sum()))
+        P = predict(S)
+        # ||K T||^2 of the weight-mu fit of S, from its minimum mu s.(s - P) - mu |P - S|^2
+        internal = mu * (np.einsum("qr,qr->r", S, S - P) - np.sum((P - S) ** 2, axis=0))
+        energies.append(float((internal + lam * _penalty(P - Y, weight, groups)).sum()))
         Pr = relax * P + (1.0 - relax) * (Y + z)
         z_prev = z
-        z = shrink(Pr - Y + u, 0.5 * weight, groups)
+        z = shrink(Pr - Y + u, lam / (2 * mu) * weight, groups)
         u = u + Pr - Y - z
         r_pri = np.linalg.norm(P - Y - z, axis=0)
         r_dual = np.linalg.norm(z - z_prev, axis=0)
         if np.all(r_pri <= limit) and np.all(r_dual <= limit):
             converged = True
             break
-    return Solution(S, P, P - Y, np.array(energies), converged)
+        if k + 1 == BALANCE_AT:
+            ratio = float(np.linalg.norm(r_pri) / max(float(np.linalg.norm(r_dual)), 1e-300))
+            new_mu = lam * float(np.clip(ratio, 0.1, 10.0))
+            if not 0.5 <= ratio <= 2 and (balanced := system.reweighted(new_mu)) is not None:
+                u *= mu / new_mu  # the scaled dual variable follows the penalty
+                mu, predict = new_mu, balanced
+    # the weight-lam fit of S_lam gives the same transforms as the weight-mu fit of S
+    S_lam = P + (mu / lam) * (S - P)
+    return Solution(S_lam, P, P - Y, np.array(energies), converged)

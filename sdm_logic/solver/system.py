@@ -237,6 +237,33 @@ class NormalSystem:
             Hq += W.T @ W
         self.Hq = Hq
 
+    def reweighted(self, mu: float):
+        """``predict`` of the fit with external weight ``mu`` instead of ``lam``, or None.
+
+        In observation space the fit is ``H = lam (Q + lam I)^-1`` for the
+        internal-energy form ``Q``, so ``H_mu = mu H (lam I + (mu - lam) H)^-1``
+        (``mu > 0``; the matrix is SPD because ``0 <= H < I``): one dense
+        Cholesky instead of a new sparse factorization.  Available with the
+        dense responses only.
+
+        Returns
+        -------
+        callable or None
+            ``S (q, r) -> model observations (q, r)`` under weight ``mu``.
+        """
+        if self.Hq is not None:
+            H = self.Hq
+        elif self._axis_aligned and self.Gc is not None:
+            H = self.Gc
+        else:
+            return None
+        M = self.lam * np.eye(len(H)) + (mu - self.lam) * H
+        Hmu = mu * la.cho_solve(la.cho_factor(M, check_finite=False), H, check_finite=False)
+        if H is self.Hq:
+            return lambda S: Hmu @ S
+        m = self.m
+        return lambda S: (Hmu @ S.reshape(m, -1)).reshape(S.shape)
+
     # -- control-space operators ---------------------------------------------
     def _respond(self, u: np.ndarray) -> np.ndarray:
         """Fitted control displacements ``H u`` for control targets ``u`` (m, 3, r)."""
