@@ -344,6 +344,30 @@ def test_missing_observations_equal_dropping_them(rng, method):
     assert np.isclose(a.energy[-1], b.energy[-1], rtol=1e-6)
 
 
+@pytest.mark.parametrize("partial", [False, True])
+def test_ldm_fills_missing_observations_exactly(rng, partial):
+    """The direct fill-in of missing entries equals the iterative one (no dense responses)."""
+    pts = shell_points(rng, 500)
+    idx = rng.choice(len(pts), 100, replace=False)
+    targets = np.stack([affine_map(pts[idx]) * s for s in (1.0, 1.04)])
+    valid = rng.random((2, 100)) > 0.1
+    basis = random_bases(rng, 100, 2) if partial else None
+    sdm = SparseDeformableModel(pts)
+    fits = [
+        sdm.fit(idx, targets, method="ldm", valid=valid, basis=basis, tol=1e-12,
+                max_iter=20000, system=sdm.system(idx, basis=basis, dense=d))
+        for d in (True, False) if d or not partial  # partial observations need them
+    ]
+    assert fits[0].n_iter == 1 and fits[0].converged
+    if len(fits) == 2:
+        assert np.abs(fits[0].positions - fits[1].positions).max() < 1e-6
+    # a missing observation has no influence: frame 0 equals the fit without those points
+    keep = valid[0]
+    b = basis[keep] if partial else None
+    dropped = sdm.fit(idx[keep], targets[0, keep], method="ldm", basis=b)
+    assert np.abs(fits[0].positions[0] - dropped.positions).max() < 1e-6
+
+
 def test_axis_aligned_fast_path_equals_general_observations(problem, rng):
     """Full observation (reshape path) equals the same directions given as a basis."""
     pts, idx = problem

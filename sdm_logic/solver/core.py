@@ -223,11 +223,9 @@ class SparseDeformableModel:
         if method == "l1l2":
             g = self.default_gamma() if gamma is None else _check_gamma(gamma)
         with limited_blas():
-            if method == "ldm" and np.all(weight > 0):
-                sol = solve_ldm(system, Y)
-            elif method == "ldm":
-                tau = np.where(weight > 0, np.inf, 0.0)
-                sol = solve_l1l2(system, Y, tau, groups, tol=tol, max_iter=iters)
+            if method == "ldm":
+                missing = np.broadcast_to(weight == 0, Y.shape)
+                sol = solve_ldm(system, Y, missing, tol=tol, max_iter=iters)
             elif method == "l1l2":
                 sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters)
             else:

@@ -87,11 +87,36 @@ def _penalty(e: np.ndarray, weight: np.ndarray, groups: np.ndarray | None) -> np
     return np.where(mag > 0, w * mag, 0.0).sum(axis=0)
 
 
-def solve_ldm(system: NormalSystem, Y: np.ndarray) -> Solution:
-    """Laplacian deformable model, Eq. 3, all observations present: one least-squares solve."""
-    P = system.predict(Y)
-    energy = system.quadratic_min(Y, P).sum()
-    return Solution(Y, P, np.zeros_like(Y), np.array([energy]), True)
+def solve_ldm(
+    system: NormalSystem,
+    Y: np.ndarray,
+    missing: np.ndarray | None = None,
+    *,
+    tol: float = 1e-6,
+    max_iter: int = 500,
+) -> Solution:
+    """Laplacian deformable model, Eq. 3: one least-squares solve.
+
+    ``missing`` (q, r) marks observations without a data term.  Their model
+    values ``s_J`` must equal their own fit, ``s_J = (H_q s)_J``, so per column
+    ``(I - H_JJ) s_J = H_JO y_O`` (O: the observed entries; a small dense
+    system) fills them in exactly;
+    ``e`` then holds the filled-in values.  Without the dense responses the
+    missing entries are filled by the iterations of :func:`solve_l1l2`
+    (``tau`` 0 on missing, inf on observed entries; ``tol``, ``max_iter``).
+    """
+    S = Y.copy()
+    if missing is not None and missing.any():
+        if system.observation_block(np.zeros(0, int), np.zeros(0, int)) is None:
+            tau = np.where(missing, 0.0, np.inf)
+            return solve_l1l2(system, Y, tau, None, tol=tol, max_iter=max_iter)
+        for col in np.flatnonzero(missing.any(axis=0)):
+            J, seen = np.flatnonzero(missing[:, col]), np.flatnonzero(~missing[:, col])
+            rhs = system.observation_block(J, seen) @ Y[seen, col]
+            S[J, col] = np.linalg.solve(np.eye(len(J)) - system.observation_block(J, J), rhs)
+    P = system.predict(S)
+    energy = system.quadratic_min(S, P).sum()
+    return Solution(S, P, S - Y, np.array([energy]), True)
 
 
 def solve_l1l2(

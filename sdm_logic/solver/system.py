@@ -237,6 +237,20 @@ class NormalSystem:
             Hq += W.T @ W
         self.Hq = Hq
 
+    def observation_block(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray | None:
+        """Block ``H_q[rows][:, cols]`` of the observation-space fit, or None.
+
+        From ``H_q`` when it is formed, else from ``G_c`` when no component is
+        unseen (``H_q[a, b] = G_c[c_a, c_b] d_a . d_b``); None without the
+        dense responses.
+        """
+        if self.Hq is not None:
+            return self.Hq[np.ix_(rows, cols)]
+        if self.Gc is None or self._unseen:
+            return None
+        c, d = self.obs_point, self.directions
+        return self.Gc[np.ix_(c[rows], c[cols])] * (d[rows] @ d[cols].T)
+
     def reweighted(self, mu: float):
         """``predict`` of the fit with external weight ``mu`` instead of ``lam``, or None.
 
