@@ -2,17 +2,19 @@
 
 The normal matrix of the model couples the 4 x 4 blocks of neighbouring points
 only, so its graph is the point neighbour graph, and the points have
-coordinates.  Recursive coordinate bisection gives a nested-dissection ordering
-directly: split a point set at the median along its direction of largest
-spread, take the points of one half that touch the other half as the vertex
-separator, recurse on both halves.  The elimination tree is the dissection
-tree; each tree node is eliminated as a dense *frontal matrix* (Duff & Reid's
-multifrontal method) with LAPACK/BLAS-3 kernels, and the Schur complement it
-leaves (its *update matrix*) is added into its parent's front.  Solves run the
-two triangular sweeps over the same tree, many right-hand sides at once.
+coordinates.  Recursive plane cuts give a nested-dissection ordering directly:
+of a few candidate cuts of a point set along its principal axes, take the one
+through the fewest graph edges, make a vertex separator of it by a minimum
+vertex cover of the cut edges (Koenig), recurse on both halves.  The
+elimination tree is the dissection tree; each tree node is eliminated as a
+dense *frontal matrix* (Duff & Reid's multifrontal method) with LAPACK/BLAS-3
+kernels, and the Schur complement it leaves (its *update matrix*) is added into
+its parent's front.  Solves run the two triangular sweeps over the same tree,
+many right-hand sides at once.
 
-Compared with a simplicial factorization (no dense kernels) this is an order of
-magnitude faster on the model's 4 x 4-block matrices (``benchmarks/README.md``).
+Measured against CHOLMOD's simplicial factorization (``cholespy``) on the
+model's matrices: 3-4x faster factorization, 2-2.5x faster many-column solves
+(``benchmarks/README.md``).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from scipy.linalg.lapack import dpotrf
 from scipy.sparse.csgraph import maximum_bipartite_matching
 from threadpoolctl import ThreadpoolController
 
-from ..errors import ObservabilityError
+from ..errors import InputError, ObservabilityError
 
 __all__ = ["NestedDissectionCholesky", "limited_blas"]
 
@@ -205,7 +207,7 @@ class NestedDissectionCholesky:
     ) -> None:
         n = len(coords)
         if A.shape != (block * n, block * n):
-            raise ValueError(f"A has shape {A.shape}, expected {(block * n, block * n)}")
+            raise InputError(f"A has shape {A.shape}, expected {(block * n, block * n)}")
         self.shape = A.shape
         self.block = block
         coo = sp.coo_matrix(A)
