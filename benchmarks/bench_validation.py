@@ -73,7 +73,7 @@ def fast_vs_fit(samples: int, repeats: int) -> None:
     _, _, n_fista, _ = fista_l1l2(system, sdm.points, tgt, g, tol=1e-4, max_iter=5000)
     t_fista = time.perf_counter() - t
     print(
-        f"L1+L2 at gamma = {g:.4f} mm, {samples} samples: fit (alternation) "
+        f"L1+L2 at gamma = {g:.4f} mm, {samples} samples: fit (solver, monotone FISTA) "
         f"{fit.n_iter} iterations {t_fit:.1f} s; FISTA {n_fista} iterations {t_fista:.1f} s"
     )
 

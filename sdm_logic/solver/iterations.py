@@ -107,7 +107,7 @@ def solve_ldm(
     """
     S = Y.copy()
     if missing is not None and missing.any():
-        if system.observation_block(np.zeros(0, int), np.zeros(0, int)) is None:
+        if not system.dense_observations:
             tau = np.where(missing, 0.0, np.inf)
             return solve_l1l2(system, Y, tau, None, tol=tol, max_iter=max_iter)
         for col in np.flatnonzero(missing.any(axis=0)):

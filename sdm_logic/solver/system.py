@@ -211,8 +211,7 @@ class NormalSystem:
         self._un_point = un_c
         self._un_dirs = N[un_c, :, un_slot]  # (p, 3)
         # M = N^T (I - H) N with H = Gc per coordinate
-        dots = self._un_dirs @ self._un_dirs.T
-        M = np.eye(len(un_c)) - self.Gc[np.ix_(un_c, un_c)] * dots
+        M = np.eye(len(un_c)) - self._coupling(un_c, self._un_dirs, un_c, self._un_dirs)
         try:
             self._M = la.cho_factor(M)
         except la.LinAlgError:
@@ -221,6 +220,15 @@ class NormalSystem:
                 "determined by the model; add observations from other planes"
             ) from None
 
+    def _coupling(
+        self, pa: np.ndarray, da: np.ndarray, pb: np.ndarray, db: np.ndarray
+    ) -> np.ndarray:
+        """Fit response between directions ``da`` at control points ``pa`` and ``db`` at ``pb``.
+
+        ``G_c[pa, pb] (da . db)``: ``H = G_c`` acts on each coordinate alike.
+        """
+        return self.Gc[np.ix_(pa, pb)] * (da @ db.T)
+
     def _form_observation_operator(self) -> None:
         """``H_q`` (q, q) with ``predict(S) = H_q S``: one product per iteration.
 
@@ -228,28 +236,30 @@ class NormalSystem:
         components ``w = M^-1 Y^T s`` eliminated, module docstring).
         """
         c, d = self.obs_point, self.directions
-        Hq = self.Gc[np.ix_(c, c)] * (d @ d.T)
+        Hq = self._coupling(c, d, c, d)
         if self._unseen:
-            Y = self.Gc[np.ix_(c, self._un_point)] * (d @ self._un_dirs.T)
+            Y = self._coupling(c, d, self._un_point, self._un_dirs)
             L, lower = self._M
             W = la.solve_triangular(L, Y.T, lower=lower, trans="T" if not lower else 0,
                                     check_finite=False)
             Hq += W.T @ W
         self.Hq = Hq
 
-    def observation_block(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray | None:
-        """Block ``H_q[rows][:, cols]`` of the observation-space fit, or None.
+    @property
+    def dense_observations(self) -> bool:
+        """Whether :meth:`observation_block` is available (dense responses)."""
+        return self.Hq is not None or (self.Gc is not None and not self._unseen)
 
-        From ``H_q`` when it is formed, else from ``G_c`` when no component is
-        unseen (``H_q[a, b] = G_c[c_a, c_b] d_a . d_b``); None without the
-        dense responses.
+    def observation_block(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Block ``H_q[rows][:, cols]`` of the observation-space fit.
+
+        From ``H_q`` when it is formed, else from ``G_c`` (no component is
+        unseen); needs :attr:`dense_observations`.
         """
         if self.Hq is not None:
             return self.Hq[np.ix_(rows, cols)]
-        if self.Gc is None or self._unseen:
-            return None
         c, d = self.obs_point, self.directions
-        return self.Gc[np.ix_(c[rows], c[cols])] * (d[rows] @ d[cols].T)
+        return self._coupling(c[rows], d[rows], c[cols], d[cols])
 
     def reweighted(self, mu: float):
         """``predict`` of the fit with external weight ``mu`` instead of ``lam``, or None.

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from .phase import PhaseMap, wrap
 
-__all__ = ["PhaseField", "newton_search", "find_phase_points"]
+__all__ = ["PhaseField", "limit_steps", "newton_search", "find_phase_points"]
 
 
 class PhaseField:
@@ -69,6 +69,13 @@ class PhaseField:
         return phase, grad, v[8:10].T
 
 
+def limit_steps(step: np.ndarray, nominal: np.ndarray) -> np.ndarray:
+    """Newton steps ``(N, 2)`` (pixels) shortened to at most a quarter nominal tag spacing."""
+    max_step = 0.25 * 2 * np.pi / np.hypot(nominal[:, 0], nominal[:, 1]).min()
+    norm = np.hypot(step[:, 0], step[:, 1])
+    return step * np.minimum(1.0, max_step / np.maximum(norm, 1e-12))[:, None]
+
+
 def newton_search(
     field: PhaseField,
     start: np.ndarray,
@@ -100,8 +107,6 @@ def newton_search(
         Largest remaining wrapped phase difference, rad.
     """
     x = np.array(start, float)
-    kmag = np.hypot(nominal[:, 0], nominal[:, 1]).min()
-    max_step = 0.25 * 2 * np.pi / kmag
     det_min = 0.1 * abs(np.linalg.det(nominal))
     for _ in range(n_iter):
         phase, jac, _ = field.sample(x)
@@ -112,9 +117,7 @@ def newton_search(
         det[singular] = np.linalg.det(nominal)
         step = np.stack([jac[:, 1, 1] * r[:, 0] - jac[:, 0, 1] * r[:, 1],
                          jac[:, 0, 0] * r[:, 1] - jac[:, 1, 0] * r[:, 0]], axis=1) / det[:, None]
-        norm = np.hypot(step[:, 0], step[:, 1])
-        step *= np.minimum(1.0, max_step / np.maximum(norm, 1e-12))[:, None]
-        x += step
+        x += limit_steps(step, nominal)
     phase, _, _ = field.sample(x)
     return x, np.abs(wrap(target - phase)).max(axis=1)
 

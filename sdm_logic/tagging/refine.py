@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .harp import limit_steps
 from .phase import wrap
 
 __all__ = ["DenseRefiner", "LocalTagFit", "dense_grid", "local_gradients", "refine_points"]
@@ -183,15 +184,12 @@ def refine_points(
         Largest wrapped phase difference at ``x``, rad; inf without support.
     """
     x = np.array(seed, float)
-    max_step = 0.25 * 2 * np.pi / np.hypot(*nominal.T).min()
     for it in range(n_iter + 1):
         phase, _, support = fit(image, certainty, x, k, dk)
         r = wrap(target - phase)
         if it == n_iter:
             break
-        step = np.linalg.solve(k, r[..., None])[..., 0]
-        norm = np.hypot(*step.T)
-        x += step * np.minimum(1.0, max_step / np.maximum(norm, 1e-12))[:, None]
+        x += limit_steps(np.linalg.solve(k, r[..., None])[..., 0], nominal)
     return x, np.where(support, np.abs(r).max(axis=1), np.inf)
 
 

@@ -80,22 +80,21 @@ def _curve_keys(curves: Mapping) -> list[tuple[str, str]]:
     return sorted(keys, key=key)
 
 
-def _double_column(name: str, values: np.ndarray) -> vtkDoubleArray:
-    column = vtkDoubleArray()
+def _column(column, name: str, values, cast):
+    """``column`` (an empty vtkDoubleArray or vtkStringArray) named and filled with ``values``."""
     column.SetName(name)
     column.SetNumberOfValues(len(values))
     for k, v in enumerate(values):
-        column.SetValue(k, float(v))
+        column.SetValue(k, cast(v))
     return column
+
+
+def _double_column(name: str, values: np.ndarray) -> vtkDoubleArray:
+    return _column(vtkDoubleArray(), name, values, float)
 
 
 def _string_column(name: str, values: Sequence[str]) -> vtkStringArray:
-    column = vtkStringArray()
-    column.SetName(name)
-    column.SetNumberOfValues(len(values))
-    for k, v in enumerate(values):
-        column.SetValue(k, str(v))
-    return column
+    return _column(vtkStringArray(), name, values, str)
 
 
 def curves_table(scene, curves: Mapping, *, name: str):
