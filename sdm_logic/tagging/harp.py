@@ -23,13 +23,14 @@ class PhaseField:
     Parameters
     ----------
     pm : PhaseMap
-        Arrays of shape (2, rows, cols).
+        Arrays of shape (D, rows, cols): D = 2 tag sets of a grid, 1 of stripes.
     """
 
     def __init__(self, pm: PhaseMap) -> None:
         z = np.exp(1j * pm.phase)
+        self.n_dir = len(z)
         grads = []
-        for d in range(2):
+        for d in range(self.n_dir):
             gi = np.zeros(z[d].shape)
             gj = np.zeros(z[d].shape)
             gi[:, 1:-1] = np.angle(z[d][:, 2:] * np.conj(z[d][:, :-2])) / 2
@@ -37,10 +38,9 @@ class PhaseField:
             gi[:, [0, -1]] = gi[:, [1, -2]]
             gj[[0, -1], :] = gj[[1, -2], :]
             grads += [gi, gj]
-        # channels: Re/Im phasor d=0,1; gradients (d, i/j); amplitudes d=0,1
-        self.channels = np.stack(
-            [z[0].real, z[0].imag, z[1].real, z[1].imag, *grads, *pm.amplitude]
-        )
+        # channels: Re/Im phasor per direction; gradients (d, i/j); amplitudes per direction
+        phasors = [c for d in range(self.n_dir) for c in (z[d].real, z[d].imag)]
+        self.channels = np.stack([*phasors, *grads, *pm.amplitude])
         self.shape = pm.phase.shape[1:]
         self.pm = pm
 
@@ -52,7 +52,7 @@ class PhaseField:
         )
 
     def sample(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Phases (N, 2), gradients (N, 2, 2) (row d = grad of psi_d) and amplitudes (N, 2)."""
+        """Phases (N, D), gradients (N, D, 2) (row d = grad of psi_d) and amplitudes (N, D)."""
         i = np.clip(x[:, 0], 0, self.shape[1] - 1.000001)
         j = np.clip(x[:, 1], 0, self.shape[0] - 1.000001)
         i0, j0 = np.floor(i).astype(int), np.floor(j).astype(int)
@@ -64,9 +64,10 @@ class PhaseField:
             + c[:, j0 + 1, i0] * (1 - fi) * fj
             + c[:, j0 + 1, i0 + 1] * fi * fj
         )
-        phase = np.stack([np.arctan2(v[1], v[0]), np.arctan2(v[3], v[2])], axis=1)
-        grad = v[4:8].T.reshape(-1, 2, 2)
-        return phase, grad, v[8:10].T
+        n = self.n_dir
+        phase = np.stack([np.arctan2(v[2 * d + 1], v[2 * d]) for d in range(n)], axis=1)
+        grad = v[2 * n : 4 * n].T.reshape(-1, n, 2)
+        return phase, grad, v[4 * n : 5 * n].T
 
 
 def limit_steps(step: np.ndarray, nominal: np.ndarray) -> np.ndarray:
@@ -92,9 +93,9 @@ def newton_search(
         Phase maps of the frame searched.
     start : ndarray of shape (N, 2)
         Initial positions ``(i, j)``, pixels.
-    target : ndarray of shape (N, 2)
-        Phase pairs sought, rad.
-    nominal : ndarray of shape (2, 2)
+    target : ndarray of shape (N, D)
+        Phases sought (a pair for a grid, one for stripes), rad.
+    nominal : ndarray of shape (D, 2)
         Nominal wave vectors (rows), the Jacobian where the measured one is singular.
     n_iter : int
         Newton iterations; steps are limited to a quarter tag spacing.
@@ -107,33 +108,52 @@ def newton_search(
         Largest remaining wrapped phase difference, rad.
     """
     x = np.array(start, float)
-    det_min = 0.1 * abs(np.linalg.det(nominal))
     for _ in range(n_iter):
         phase, jac, _ = field.sample(x)
-        r = wrap(target - phase)
-        det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-        singular = np.abs(det) < det_min
-        jac[singular] = nominal
-        det[singular] = np.linalg.det(nominal)
-        step = np.stack([jac[:, 1, 1] * r[:, 0] - jac[:, 0, 1] * r[:, 1],
-                         jac[:, 0, 0] * r[:, 1] - jac[:, 1, 0] * r[:, 0]], axis=1) / det[:, None]
-        x += limit_steps(step, nominal)
+        x += limit_steps(_newton_step(jac, wrap(target - phase), nominal), nominal)
     phase, _, _ = field.sample(x)
     return x, np.abs(wrap(target - phase)).max(axis=1)
+
+
+def _newton_step(jac: np.ndarray, r: np.ndarray, nominal: np.ndarray) -> np.ndarray:
+    """Steps (N, 2) solving ``jac step = r`` (minimum norm for one direction).
+
+    A grid (``jac`` of shape (N, 2, 2)) is solved exactly; a stripe set
+    (N, 1, 2) moves along its phase gradient, the motion along the tags being
+    unobservable.  Jacobians near singular are replaced by the nominal one.
+    """
+    if jac.shape[1] == 1:
+        g = jac[:, 0]
+        g2 = np.sum(g * g, axis=1)
+        k2 = float(nominal[0] @ nominal[0])
+        weak = g2 < 0.1 * k2
+        g[weak] = nominal[0]
+        g2[weak] = k2
+        return g * (r[:, :1] / g2[:, None])
+    det_min = 0.1 * abs(np.linalg.det(nominal))
+    det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
+    singular = np.abs(det) < det_min
+    jac[singular] = nominal
+    det[singular] = np.linalg.det(nominal)
+    return np.stack([jac[:, 1, 1] * r[:, 0] - jac[:, 0, 1] * r[:, 1],
+                     jac[:, 0, 0] * r[:, 1] - jac[:, 1, 0] * r[:, 0]], axis=1) / det[:, None]
 
 
 def find_phase_points(
     field: PhaseField,
     mask: np.ndarray,
-    target: tuple[float, float],
+    target: tuple[float, ...],
     nominal: np.ndarray,
     *,
     tol: float = 0.05,
+    min_distance: float = 0.5,
 ) -> np.ndarray:
-    """All sub-pixel points inside ``mask`` with the phase pair ``target``.
+    """All sub-pixel points inside ``mask`` with the phases ``target``.
 
     Newton searches start from every mask pixel; converged results are merged
-    within half a pixel and kept when they fall inside the mask.
+    within ``min_distance`` pixels (greedily, in scan order) and kept when they
+    fall inside the mask.  With one tag set the points found lie along tag
+    lines: ``min_distance`` then sets their spacing along the line.
 
     Returns
     -------
@@ -148,11 +168,16 @@ def find_phase_points(
     x = x[mask[rounded[:, 1], rounded[:, 0]]]
     if len(x) == 0:
         return np.zeros((0, 2))
-    pairs = cKDTree(x).query_pairs(0.5, output_type="ndarray")  # rows (a, b), a < b
+    # searches converge to one point per cluster: merge those first (0.05 px), then thin
+    _, first = np.unique(np.round(x / 0.05).astype(np.int64), axis=0, return_index=True)
+    x = x[np.sort(first)]
+    x = x[np.lexsort((x[:, 0], x[:, 1]))]
+    tree = cKDTree(x)
     keep = np.ones(len(x), bool)
-    keep[pairs[:, 1]] = False  # one point per cluster of converged searches
-    x = x[keep]
-    return x[np.lexsort((x[:, 0], x[:, 1]))]
+    for a, b in sorted(map(tuple, tree.query_pairs(min_distance, output_type="ndarray"))):
+        if keep[a]:
+            keep[b] = False  # b lies within min_distance of a kept point
+    return x[keep]
 
 
 def dilate(mask: np.ndarray, radius: float) -> np.ndarray:

@@ -20,14 +20,9 @@ import numpy as np
 from scipy import fft
 
 from ..errors import InputError, ParameterError, TrackingError
+from .lattice import MIN_SPACING_PX, detect_lattice
 
 __all__ = ["PhaseMap", "estimate_tag_wavevectors", "gabor_bank", "phase_maps", "wrap"]
-
-MIN_SPACING_PX = 3.0
-"""Smallest tag spacing (pixels) a Gabor bank can resolve without aliasing."""
-TAG_PEAK_RATIO = 60.0
-"""A spectral peak counts as tags when it is this many times the ring median power."""
-
 
 def wrap(angle: np.ndarray) -> np.ndarray:
     """Wrap angles (rad) to ``[-pi, pi)``."""
@@ -53,15 +48,6 @@ class PhaseMap:
     wavevector: np.ndarray
 
 
-def _check_image(image: np.ndarray, name: str) -> np.ndarray:
-    img = np.asarray(image, float)
-    if img.ndim != 2 or min(img.shape) < 8:
-        raise InputError(f"{name} must be a 2D image of at least 8x8 pixels, got {img.shape}")
-    if not np.all(np.isfinite(img)):
-        raise InputError(f"{name} contains NaN or inf values")
-    return img
-
-
 def _frequency_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Angular frequencies ``(w_i, w_j)`` of an FFT grid, each (rows, cols), rad/pixel."""
     wj = 2 * np.pi * np.fft.fftfreq(shape[0])
@@ -77,6 +63,9 @@ def estimate_tag_wavevectors(
     name: str = "image",
 ) -> np.ndarray:
     """Nominal tag wave vectors of a grid-tagged image from its power spectrum.
+
+    The grid of :func:`~sdm_logic.tagging.lattice.detect_lattice` without a
+    myocardium mask (the whole image's spectral power ranks the peaks).
 
     Parameters
     ----------
@@ -98,66 +87,12 @@ def estimate_tag_wavevectors(
     Raises
     ------
     TrackingError
-        If the spectrum has no pair of non-collinear tag peaks (untagged image,
-        tags finer than ``min_spacing`` pixels or stripes only).
+        If the spectrum shows no grid (untagged image, tags finer than
+        ``min_spacing`` pixels, or stripes).
     """
-    img = _check_image(image, name)
-    rows, cols = img.shape
-    max_spacing = float(max_spacing or min(rows, cols) / 4)
-    win = np.outer(np.hanning(rows), np.hanning(cols))
-    x = (img - np.sum(img * win) / np.sum(win)) * win
-    power = np.abs(fft.fft2(x)) ** 2
-    wi, wj = _frequency_grid(img.shape)
-    radius = np.hypot(wi, wj)
-    band = (radius >= 2 * np.pi / max_spacing) & (radius <= 2 * np.pi / min_spacing)
-    band &= _canonical(wi, wj)
-    angle = np.arctan2(wj, wi)
-    peaks = []
-    for _ in range(2):
-        cand = band.copy()
-        for k in peaks:
-            dtheta = np.abs(wrap(2 * (angle - np.arctan2(k[1], k[0])))) / 2
-            cand &= dtheta > np.deg2rad(25)
-        flat = np.flatnonzero(cand)
-        if flat.size == 0:
-            break
-        best = flat[np.argmax(power.ravel()[flat])]
-        jb, ib = np.unravel_index(best, power.shape)
-        r0 = radius[jb, ib]
-        ring = band & (np.abs(radius - r0) < 0.1 * r0)
-        ratio = power[jb, ib] / max(np.median(power[ring]), 1e-300)
-        if ratio < TAG_PEAK_RATIO:
-            break
-        peaks.append(_refine_peak(np.log(power + 1e-300), jb, ib, wi[jb, ib], wj[jb, ib]))
-    if len(peaks) < 2:
-        raise TrackingError(
-            f"{name}: found {len(peaks)} tag direction(s) in the ED spectrum between spacings "
-            f"{min_spacing:.1f} and {max_spacing:.1f} px; the images look untagged (or stripe-"
-            "tagged, or tags finer than 3 pixels). Give grid-tagged images; if the tags are "
-            "there, pass tag_spacing (mm) and tag_angles (deg) explicitly"
-        )
-    peaks.sort(key=lambda k: np.arctan2(k[1], k[0]))
-    return np.array(peaks)
-
-
-def _refine_peak(logp: np.ndarray, j: int, i: int, ki: float, kj: float) -> np.ndarray:
-    """Sub-bin peak position by a parabola through the log power along each axis."""
-    rows, cols = logp.shape
-    out = []
-    for axis, (n, k) in enumerate(((cols, ki), (rows, kj))):
-        lo = logp[j, (i - 1) % cols] if axis == 0 else logp[(j - 1) % rows, i]
-        hi = logp[j, (i + 1) % cols] if axis == 0 else logp[(j + 1) % rows, i]
-        curv = lo - 2 * logp[j, i] + hi
-        shift = 0.5 * (lo - hi) / curv if curv < 0 else 0.0
-        out.append(k + np.clip(shift, -0.5, 0.5) * 2 * np.pi / n)
-    k = np.array(out)
-    return k if _canonical(k[0], k[1]) else -k
-
-
-def _canonical(ki, kj):
-    """Whether wave vectors lie in the half plane of angles [-45, 135) degrees."""
-    s = ki + kj
-    return (s > 0) | ((s == 0) & (ki > 0))
+    lattice = detect_lattice(image, None, min_spacing=min_spacing, max_spacing=max_spacing,
+                             pattern="grid", name=name)
+    return lattice.wavevectors
 
 
 def gabor_bank(
@@ -238,9 +173,27 @@ class GaborFilter:
                 h[n] = shifted - self.envelope * np.exp(-0.5 * sigma**2 * (ki**2 + kj**2))
             self.responses.append(h)
 
-    def noise_amplitude(self, noise_sigma: float) -> float:
-        """Amplitude ``2 sigma_n sqrt(sum g^2) / sum g`` of white noise of std ``noise_sigma``."""
-        return noise_sigma / (np.sqrt(np.pi) * self.sigma)
+    def noise_amplitude(
+        self, noise_sigma: float, certainty: np.ndarray | None = None
+    ) -> float | np.ndarray:
+        """Amplitude ``2 sigma_n sqrt(g^2 * w^2) / (g * w)`` of white noise of std ``noise_sigma``.
+
+        ``g`` is the Gaussian envelope and ``w`` the certainty; without one
+        (``w = 1``) this is the constant ``sigma_n / (sqrt(pi) sigma)``.  Where
+        the certainty covers little of the window, the normalised response
+        averages fewer pixels and its noise amplitude grows: the map (rows,
+        cols) says by how much (infinite where the certainty is empty).
+        """
+        full = noise_sigma / (np.sqrt(np.pi) * self.sigma)
+        if certainty is None:
+            return full
+        w = np.clip(certainty, 0.0, 1.0)
+        den = self._crop(fft.ifft2(fft.fft2(self._pad(w)) * self.envelope).real)
+        # FT of g^2 is exp(-sigma^2 |w|^2 / 4) / (4 pi sigma^2): the envelope at sigma / sqrt 2
+        sq = self._crop(fft.ifft2(fft.fft2(self._pad(w * w)) * np.sqrt(self.envelope)).real)
+        sq = np.maximum(sq, 0.0) / (4 * np.pi * self.sigma**2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(den > 1e-9, 2 * noise_sigma * np.sqrt(sq) / den, np.inf)
 
     def _pad(self, a: np.ndarray) -> np.ndarray:
         rows, cols = self.envelope.shape

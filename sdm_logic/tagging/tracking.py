@@ -16,58 +16,29 @@ local tag-model fits that keep the wall thickening (:mod:`.refine`).
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from ..errors import GeometryError, InputError, ParameterError, TrackingError
+from ..errors import CancelledError, GeometryError, InputError, ParameterError, TrackingError
 from ..imageio import CineStudy, PlaneGeometry
+from .geometry import TagOptions, TagSpec, plane_lattice, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
-from .phase import (
-    MIN_SPACING_PX,
-    GaborFilter,
-    PhaseMap,
-    estimate_tag_wavevectors,
-    gabor_bank,
-)
+from .lattice import TagLattice
+from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
 __all__ = ["ControlTracks", "track_plane", "track_study"]
 
 _CONVERGED = 0.35  # rad: largest phase residual of a found point
-_NEIGHBOURS = 12
+_NEIGHBORS = 12
 _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
-
-
-def _wavevectors(image, geometry, tag_spacing, tag_angles, name) -> np.ndarray:
-    """Nominal wave vectors (2, 2) in rad/pixel from the user's mm/deg or the spectrum."""
-    px = geometry.spacing
-    if tag_spacing is not None and tag_angles is not None:
-        theta = np.deg2rad(np.asarray(tag_angles, float).reshape(2))
-        kphys = 2 * np.pi / float(tag_spacing) * np.stack([np.cos(theta), np.sin(theta)], 1)
-        k = kphys * px
-    else:
-        k = estimate_tag_wavevectors(image, name=name)
-        if tag_spacing is not None:
-            kphys = k / px
-            k = k * (2 * np.pi / float(tag_spacing)) / np.hypot(*kphys.T)[:, None]
-        elif tag_angles is not None:
-            theta = np.deg2rad(np.asarray(tag_angles, float).reshape(2))
-            mag = np.hypot(*(k / px).T)
-            k = mag[:, None] * np.stack([np.cos(theta), np.sin(theta)], 1) * px
-    spacing_px = 2 * np.pi / np.hypot(*k.T)
-    if np.any(spacing_px < MIN_SPACING_PX):
-        raise TrackingError(
-            f"{name}: tag spacing {spacing_px.min():.2f} px ({spacing_px.min() * px.min():.3f} mm) "
-            f"is below the {MIN_SPACING_PX:.0f}-pixel minimum these images can support; "
-            "check tag_spacing (mm) or use images with finer pixels"
-        )
-    if abs(np.linalg.det(k)) < 0.2 * np.prod(np.hypot(*k.T)):
-        raise TrackingError(f"{name}: the two tag directions are (nearly) parallel; need a grid")
-    return k
 
 
 def _validate(images, mask, name) -> tuple[np.ndarray, np.ndarray]:
@@ -161,15 +132,169 @@ def _control_step(field, target, prior, prev, nominal, spacing):
 
 
 def _ed_points(field, mask, nominal, tag_lines):
-    """Tag intersections and tag-line points at ED: positions, kind, tag direction."""
+    """Control points at ED: positions, kind, tag set observed (-1 = both).
+
+    A grid gives its tag intersections (phases (pi, pi)) and, with
+    ``tag_lines``, the tag-line points midway between them.  Stripes give points
+    along the tag lines (phase pi), half a tag spacing apart along each line.
+    """
+    if len(nominal) == 1:
+        spacing = 2 * np.pi / np.hypot(*nominal[0])
+        p = find_phase_points(field, mask, (np.pi,), nominal, min_distance=0.5 * spacing)
+        return p, np.full(len(p), TAG_LINE), np.zeros(len(p), int)
     targets = [(np.pi, np.pi)] + ([(np.pi, 0.0), (0.0, np.pi)] if tag_lines else [])
     pts, kind, direc = [], [], []
     for n, tgt in enumerate(targets):
         p = find_phase_points(field, mask, tgt, nominal)
         pts.append(p)
         kind.append(np.full(len(p), INTERSECTION if n == 0 else TAG_LINE))
-        direc.append(np.full(len(p), 0 if tgt[1] == 0 else 1))
+        direc.append(np.full(len(p), -1 if n == 0 else (0 if tgt[1] == 0 else 1)))
     return np.concatenate(pts), np.concatenate(kind), np.concatenate(direc)
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """Validated options of :func:`track_plane` that the frame loop uses."""
+
+    sigma: float
+    masked: bool
+    mask_erosion: float
+    passes: int
+    smooth_frames: int
+    tag_lines: bool
+    dense_spacing: float | None
+    dense_sigma: float
+    max_motion: float
+    min_tag_snr: float
+    banks: dict
+
+
+class _PlaneTracker:
+    """Per-plane tracking state: ED setup, then :meth:`step` per frame, then :meth:`tracks`.
+
+    All positions are crop pixel coordinates ``(i, j)``.
+    """
+
+    def __init__(self, imgs, m, geometry, lattice: TagLattice, opt: _Settings, name: str):
+        k = lattice.wavevectors
+        self.k, self.opt, self.name, self.geometry, self.m = k, opt, name, geometry, m
+        self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
+        self.motion_px = opt.max_motion / float(geometry.spacing.min())
+        jj, ii = np.nonzero(dilate(m, self.motion_px + 2))
+        self.lo = np.array([ii.min(), jj.min()])
+        crop = (slice(self.lo[1], jj.max() + 1), slice(self.lo[0], ii.max() + 1))
+        self.crop, self.shape = crop, imgs.shape
+        cm = m[crop]
+        self.cm = cm
+        banks = [gabor_bank(kd, **opt.banks) for kd in k]
+        # the certainty keeps motion_px + 2 pixels from the crop edges: no wrap-around padding
+        exact = opt.masked and 2 * (self.motion_px + 2) >= 3 * opt.sigma * self.spacing
+        self.filt = GaborFilter(cm.shape, banks, opt.sigma * self.spacing,
+                                pad=0 if exact else None)
+        self.frames = imgs[:, crop[0], crop[1]]
+        self.dense = np.argwhere(cm)[:, ::-1].astype(float)
+        self._setup_ed()
+
+    # ------------------------------------------------------------------ ED
+    def _setup_ed(self) -> None:
+        opt, dense, cm, k = self.opt, self.dense, self.cm, self.k
+        ed_cert = _certainty(dense, cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
+        field = PhaseField(self.filt(self.frames[0], ed_cert))
+        self.maps = [field.pm]
+        ctrl, kind, direc = _ed_points(field, cm, k, opt.tag_lines)
+        if len(ctrl) == 0:
+            what = "tag intersection" if len(k) == 2 else "tag line"
+            raise TrackingError(f"{self.name}: no {what} inside the ED myocardium mask")
+        self.ctrl, self.n_tag = ctrl, len(ctrl)
+        step = None if opt.dense_spacing is None else \
+            opt.dense_spacing / float(self.geometry.spacing.min())
+        sel = dense_grid(dense, ctrl, self.lo, step) if step is not None else np.zeros(0, int)
+        self.sel = sel
+        self.kind = np.concatenate([kind, np.full(len(sel), DENSE)])
+        self.direc = np.concatenate([direc, np.full(len(sel), -1 if len(k) == 2 else 0)])
+        self.tgt_c, self.tgt_d = _ed_targets(kind, direc, len(k)), field.sample(dense)[0]
+        grad_c, amp_c = field.sample(ctrl)[1:]
+        self.grad = np.concatenate([grad_c, field.sample(dense[sel])[1]])
+        self.amp_ref = np.median(amp_c, axis=0)
+        amp_c = np.concatenate([amp_c, field.sample(dense[sel])[2]])
+        n_nbr = max(1, min(_NEIGHBORS, len(dense) - 1))
+        tree = cKDTree(dense)
+        self.nbr_d = tree.query(dense, k=n_nbr + 1)[1][:, 1:] if len(dense) > 1 \
+            else np.zeros((1, 1), int)
+        self.nbr_c = tree.query(ctrl, k=n_nbr)[1].reshape(self.n_tag, -1)
+        self.nbr_s = np.concatenate(
+            [self.nbr_c, tree.query(dense[sel], k=n_nbr)[1].reshape(len(sel), n_nbr)]
+        )
+        # local tag-model fits need a grid and >= 3 grid points (a deformation gradient)
+        self.refiner = DenseRefiner(opt.dense_sigma * self.spacing, k, self.frames[0],
+                                    cm.astype(float), dense[sel], tol=_CONVERGED) \
+            if len(sel) >= 3 and len(k) == 2 else None
+        n_frames, n_ctrl = self.frames.shape[0], self.n_tag + len(sel)
+        self.xd = np.empty((n_frames, len(dense), 2))
+        self.xc = np.empty((n_frames, n_ctrl, 2))
+        self.conf = np.empty((n_frames, n_ctrl))
+        self.snr = np.empty((n_frames, n_ctrl))
+        self.resid = np.zeros((n_frames, n_ctrl))
+        self.xd[0], self.xc[0] = dense, np.concatenate([ctrl, dense[sel]])
+        self.conf[0] = np.clip(np.min(amp_c / self.amp_ref, axis=1), 0, 1)
+        noise = self._noise(0, ed_cert)
+        self.snr[0] = np.min(amp_c, axis=1) / _sample(noise, self.xc[0])
+        if np.median(self.snr[0]) < opt.min_tag_snr:
+            raise TrackingError(
+                f"{self.name}: the ED myocardium shows no tag contrast (median tag amplitude "
+                f"{np.median(self.snr[0]):.1f}x the noise amplitude, need {opt.min_tag_snr:g}x);"
+                " the images look untagged or the tag spacing/angles do not match the tags"
+            )
+
+    # -------------------------------------------------------------- frames
+    def step(self, t: int) -> None:
+        """Track every point into frame ``t`` (frames before it are done)."""
+        opt, k, sp, xd, cm = self.opt, self.k, self.spacing, self.xd, self.cm
+        pred = xd[t - 1] + 0.5 * (xd[t - 1] - xd[t - 2]) if t >= 2 else xd[0].copy()
+        for _ in range(opt.passes):
+            cert = _certainty(pred, cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
+            field = PhaseField(self.filt(self.frames[t], cert))
+            xd[t] = pred = _dense_step(field, pred, self.dense, self.tgt_d, self.nbr_d, k, sp)
+        self.maps.append(field.pm)
+        n_tag, sel = self.n_tag, self.sel
+        prior = self.ctrl + np.median((xd[t] - self.dense)[self.nbr_c], axis=1)
+        x, res, amp, dev = _control_step(field, self.tgt_c, prior, self.xc[t - 1, :n_tag], k, sp)
+        x_s, res_s = xd[t, sel], np.full(len(sel), np.inf)
+        if self.refiner is not None:
+            x_s, res_s = self.refiner.step(self.frames[t], _certainty(xd[t], cm.shape, _REACH),
+                                           x_s)
+        elif len(k) == 1 and len(sel):  # stripes: the dense field's own phase match
+            res_s = np.abs(wrap(self.tgt_d[sel] - field.sample(x_s)[0])).max(axis=1)
+        amp_s = field.sample(x_s)[2]
+        self.xc[t] = np.concatenate([x, x_s])
+        self.resid[t] = np.concatenate([res, res_s])
+        amp, dev = np.concatenate([amp, amp_s]), np.concatenate([dev, np.zeros(len(sel))])
+        conf = np.clip(np.min(amp / self.amp_ref, axis=1), 0, 1) / (1 + (dev / (0.35 * sp)) ** 4)
+        conf[~np.isfinite(self.resid[t])] = 0.0
+        self.conf[t] = conf
+        # tag contrast over the point and its dense neighbourhood, in noise units
+        noise = self._noise(t, cert)
+        snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
+        snr_c = np.min(amp, axis=1) / _sample(noise, self.xc[t])
+        self.snr[t] = np.minimum(snr_c, np.median(snr_d[self.nbr_s], axis=1))
+
+    def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
+        """Noise amplitude of the Gabor responses of frame ``t``: a map under a certainty."""
+        return self.filt.noise_amplitude(_noise_sigma(self.frames[t]), certainty)
+
+    # ------------------------------------------------------------ assembly
+    def tracks(self, plane_index: int) -> ControlTracks:
+        """The tracks of all frames, in full-image pixels and mm."""
+        xc = self.xc
+        if self.opt.smooth_frames:
+            xc = _smooth_time(xc, self.resid < _CONVERGED, self.opt.smooth_frames)
+        return _assemble(xc + self.lo, self.kind, self.direc, self.grad, self.conf, self.resid,
+                         self.m, self.geometry, self.motion_px,
+                         self.snr >= self.opt.min_tag_snr, plane_index)
+
+    def phase(self) -> PhaseMap:
+        """Gabor phase maps of the last pass of every frame, on the full image grid."""
+        return _uncrop(self.maps, self.shape, self.crop)
 
 
 def track_plane(
@@ -177,8 +302,10 @@ def track_plane(
     mask: np.ndarray,
     geometry: PlaneGeometry,
     *,
-    tag_spacing: float | None = None,
-    tag_angles: tuple[float, float] | None = None,
+    lattice: TagLattice | None = None,
+    tag_spacing: float | tuple[float, ...] | None = None,
+    tag_angles: tuple[float, ...] | None = None,
+    tag_pattern: str = "auto",
     sigma: float = 0.5,
     n_orientations: int = 3,
     orientation_range: float = 20.0,
@@ -195,23 +322,30 @@ def track_plane(
     min_tag_snr: float = 4.0,
     plane_index: int = 0,
     name: str = "plane",
+    progress: Callable[[int, int], object] | None = None,
     return_phase: bool = False,
 ) -> ControlTracks | tuple[ControlTracks, PhaseMap]:
-    """Find tag intersections (and tag-line points) at ED and track them.
+    """Find tag points at ED and track them (grid or stripe tags).
 
     Parameters
     ----------
     images : ndarray of shape (F, rows, cols)
-        Grid-tagged cine of one plane, indexed ``[frame, j, i]``; frame 0 is ED.
+        Tagged cine of one plane, indexed ``[frame, j, i]``; frame 0 is ED.
     mask : ndarray of shape (rows, cols), bool
         ED myocardium.
     geometry : PlaneGeometry
         The plane's position, mm LPS.
-    tag_spacing : float, optional
-        Tag spacing, mm; estimated from the ED spectrum when None.
-    tag_angles : (float, float), optional
-        Directions of the two tag normals (wave vectors), degrees from the image
-        ``i`` axis toward ``j``; estimated when None.
+    lattice : TagLattice, optional
+        The plane's tag sets (e.g. from
+        :func:`~sdm_logic.tagging.geometry.plane_lattice`); when None they come
+        from ``tag_spacing``, ``tag_angles``, ``tag_pattern`` and the ED spectrum.
+    tag_spacing : float or tuple of float, optional
+        Tag spacing, mm (one value, or one per set); detected when None.
+    tag_angles : tuple of float, optional
+        Tag normal angles, degrees from the image ``i`` axis toward ``j`` (two
+        for a grid, one for stripes); detected when None.
+    tag_pattern : {"auto", "grid", "stripe"}
+        Expected tag pattern.
     sigma : float
         Gabor envelope standard deviation, nominal tag spacings.
     n_orientations, orientation_range, n_spacings, spacing_range
@@ -229,15 +363,17 @@ def track_plane(
         Half-width of the binomial temporal filter applied to the control
         trajectories (frames with a converged phase match only); 0 disables.
     tag_lines : bool
-        Add tag-line points midway between intersections (one observed direction).
+        Grids: add tag-line points midway between intersections (one observed
+        direction).  Stripes always give tag-line points.
     dense_spacing : float, optional
         Also return the dense pixel tracks of the ED myocardial pixels on a grid
         of this step, mm (rounded to whole pixels, at least 1), as observations
-        of both in-plane directions (``kind == DENSE``); grid pixels closer than
-        half a step to a tag point are left out.  None: tag points only.
+        of both in-plane directions (one, the tag normal, for stripes;
+        ``kind == DENSE``); grid pixels closer than half a step to a tag point
+        are left out.  None: tag points only.
     dense_sigma : float
         Window (Gaussian standard deviation, nominal tag spacings) of the local
-        tag-model fits that place the dense tracks (see Notes).
+        tag-model fits that place the dense tracks of a grid (see Notes).
     max_motion : float
         Largest plausible distance of myocardium from its ED mask, mm: the
         analysed region is the ED mask dilated by it (plus 2 pixels) and points
@@ -250,11 +386,14 @@ def track_plane(
         Value stored in :attr:`ControlTracks.plane`.
     name : str
         Plane name for error messages.
+    progress : callable, optional
+        ``progress(frames_done, n_frames)`` after every frame; returning False
+        cancels (:class:`~sdm_logic.errors.CancelledError`).
     return_phase : bool
-        Also return the Gabor phase maps of the last pass (shape (F, 2, rows,
+        Also return the Gabor phase maps of the last pass (shape (F, D, rows,
         cols), amplitude 0 outside the analysed region).  Phases follow the
-        sign convention of :func:`~sdm_logic.tagging.estimate_tag_wavevectors`
-        and tag lines (dark, ``1 - cos`` modulation) lie at phase ``pi``.
+        sign convention of :class:`~sdm_logic.tagging.lattice.TagLattice` and
+        tag lines (dark) lie at phase ``pi``.
 
     Returns
     -------
@@ -266,25 +405,29 @@ def track_plane(
     GeometryError
         Mask not on the image grid.
     TrackingError
-        Empty mask, untagged images, tag spacing below 3 pixels.
+        Empty mask, untagged images, tag spacing below 3 pixels, tags not the
+        pattern given.
 
     Notes
     -----
     Every ED myocardial pixel is tracked on the Gabor phase (frame to frame,
-    Newton steps toward its ED phase pair); the tracked pixels give the moving
-    myocardium certainty of the next frame and the neighbourhood median that
-    re-seeds gross errors.  Control points are searched from the dense field's
-    prediction (their previous position as fallback), always toward their ED
-    phase pair, so errors do not accumulate from frame to frame; a point found
-    nowhere near its prediction keeps the prediction and is flagged invalid.
+    Newton steps toward its ED phases; along the phase gradient for stripes,
+    whose motion along the tags is not observed); the tracked pixels give the
+    moving myocardium certainty of the next frame and the neighbourhood median
+    that re-seeds gross errors.  Control points are searched from the dense
+    field's prediction (their previous position as fallback), always toward
+    their ED phases, so errors do not accumulate from frame to frame; a point
+    found nowhere near its prediction keeps the prediction and is flagged
+    invalid.
 
-    The dense tracks returned with ``dense_spacing`` start from the dense field
-    and are then placed by Newton steps on phases of local least-squares fits of
-    the grid-tag model (:mod:`~sdm_logic.tagging.refine`), which, unlike the
-    Gabor phase, are not biased where the myocardium truncates the window: they
-    keep the transmural gradient of the motion (wall thickening).  A refined
-    point more than 0.3 tag spacings from the dense field, without enough
-    myocardium in its window or without a phase match is flagged invalid.
+    The dense tracks of a grid returned with ``dense_spacing`` start from the
+    dense field and are then placed by Newton steps on phases of local
+    least-squares fits of the grid-tag model (:mod:`~sdm_logic.tagging.refine`),
+    which, unlike the Gabor phase, are not biased where the myocardium
+    truncates the window: they keep the transmural gradient of the motion (wall
+    thickening).  A refined point more than 0.3 tag spacings from the dense
+    field, without enough myocardium in its window or without a phase match is
+    flagged invalid.  Stripe planes use the dense field itself.
 
     References
     ----------
@@ -292,105 +435,45 @@ def track_plane(
     Osman et al., IEEE TMI 19(3), 2000 (HARP phase invariance).
     """
     imgs, m = _validate(images, mask, name)
+    opt = _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, dense_spacing,
+                    dense_sigma, max_motion, min_tag_snr,
+                    dict(n_orientations=n_orientations, orientation_range=orientation_range,
+                         n_spacings=n_spacings, spacing_range=spacing_range), name)
+    if lattice is None:
+        options = TagOptions(tag_spacing, None if tag_angles is None else tuple(tag_angles),
+                             tag_pattern)
+        lattice = plane_lattice(imgs[0], m, geometry, options, name=name)
+    tracker = _PlaneTracker(imgs, m, geometry, lattice, opt, name)
+    n_frames = imgs.shape[0]
+    for t in range(1, n_frames):
+        tracker.step(t)
+        if progress is not None and progress(t, n_frames - 1) is False:
+            raise CancelledError(f"{name}: tracking cancelled at frame {t}")
+    tracks = tracker.tracks(plane_index)
+    return (tracks, tracker.phase()) if return_phase else tracks
+
+
+def _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, dense_spacing,
+              dense_sigma, max_motion, min_tag_snr, banks, name) -> _Settings:
     if not 0.1 <= sigma <= 2.0 or max_motion <= 0 or min_tag_snr < 0 or passes < 1:
         raise ParameterError(
-            "track_plane: need 0.1 <= sigma <= 2, max_motion > 0, min_tag_snr >= 0, passes >= 1"
+            f"{name}: tracking needs 0.1 <= sigma <= 2, max_motion > 0, min_tag_snr >= 0, "
+            "passes >= 1"
         )
     if dense_spacing is not None and not (np.isfinite(dense_spacing) and dense_spacing > 0):
-        raise ParameterError(
-            f"track_plane: dense_spacing must be > 0 mm or None, got {dense_spacing}"
-        )
+        raise ParameterError(f"dense_spacing must be > 0 mm or None, got {dense_spacing}")
     if not 0.2 <= dense_sigma <= 2.0:
-        raise ParameterError(f"track_plane: need 0.2 <= dense_sigma <= 2, got {dense_sigma}")
-    k = _wavevectors(imgs[0], geometry, tag_spacing, tag_angles, name)
-    spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
-    motion_px = max_motion / float(geometry.spacing.min())
-    jj, ii = np.nonzero(dilate(m, motion_px + 2))
-    lo = np.array([ii.min(), jj.min()])
-    crop = (slice(lo[1], jj.max() + 1), slice(lo[0], ii.max() + 1))
-    cm = m[crop]
-    banks = [
-        gabor_bank(kd, n_orientations=n_orientations, orientation_range=orientation_range,
-                   n_spacings=n_spacings, spacing_range=spacing_range)
-        for kd in k
-    ]
-    # the certainty keeps motion_px + 2 pixels from the crop edges: no wrap-around padding needed
-    exact = masked and 2 * (motion_px + 2) >= 3 * sigma * spacing
-    filt = GaborFilter(cm.shape, banks, sigma * spacing, pad=0 if exact else None)
-    frames = imgs[:, crop[0], crop[1]]
-    dense = np.argwhere(cm)[:, ::-1].astype(float)
-    ed_cert = _certainty(dense, cm.shape, _REACH, mask_erosion) if masked else None
-    field = PhaseField(filt(frames[0], ed_cert))
-    maps = [field.pm]
-    ctrl, kind, direc = _ed_points(field, cm, k, tag_lines)
-    if len(ctrl) == 0:
-        raise TrackingError(f"{name}: no tag intersection inside the ED myocardium mask")
-    n_tag = len(ctrl)
-    sel = dense_grid(dense, ctrl, lo, dense_spacing / float(geometry.spacing.min())) \
-        if dense_spacing is not None else np.zeros(0, int)
-    n_ctrl = n_tag + len(sel)
-    tgt_c, tgt_d = _ed_targets(kind, direc), field.sample(dense)[0]
-    grad_c, amp_c = field.sample(ctrl)[1:]
-    amp_ref = np.median(amp_c, axis=0)
-    amp_c = np.concatenate([amp_c, field.sample(dense[sel])[2]])
-    n_nbr = max(1, min(_NEIGHBOURS, len(dense) - 1))
-    tree = cKDTree(dense)
-    nbr_d = tree.query(dense, k=n_nbr + 1)[1][:, 1:] if len(dense) > 1 else np.zeros((1, 1), int)
-    nbr_c = tree.query(ctrl, k=n_nbr)[1].reshape(n_tag, -1)
-    nbr_s = np.concatenate([nbr_c, tree.query(dense[sel], k=n_nbr)[1].reshape(len(sel), n_nbr)])
+        raise ParameterError(f"{name}: tracking needs 0.2 <= dense_sigma <= 2, got {dense_sigma}")
+    return _Settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines,
+                     dense_spacing, dense_sigma, max_motion, min_tag_snr, banks)
 
-    # fewer than 3 grid points give no deformation gradient: they stay invalid
-    refiner = DenseRefiner(dense_sigma * spacing, k, frames[0], cm.astype(float), dense[sel],
-                           tol=_CONVERGED) if len(sel) >= 3 else None
 
-    n_frames = imgs.shape[0]
-    xd = np.empty((n_frames, len(dense), 2))
-    xc = np.empty((n_frames, n_ctrl, 2))
-    conf = np.empty((n_frames, n_ctrl))
-    snr = np.empty((n_frames, n_ctrl))
-    resid = np.zeros((n_frames, n_ctrl))
-    xd[0], xc[0] = dense, np.concatenate([ctrl, dense[sel]])
-    conf[0] = np.clip(np.min(amp_c / amp_ref, axis=1), 0, 1)
-    snr[0] = np.min(amp_c, axis=1) / filt.noise_amplitude(_noise_sigma(frames[0]))
-    if np.median(snr[0]) < min_tag_snr:
-        raise TrackingError(
-            f"{name}: the ED myocardium shows no tag contrast (median tag amplitude "
-            f"{np.median(snr[0]):.1f}x the noise amplitude, need {min_tag_snr:g}x); "
-            "the images look untagged or tag_spacing/tag_angles do not match the tags"
-        )
-    for t in range(1, n_frames):
-        pred = xd[t - 1] + 0.5 * (xd[t - 1] - xd[t - 2]) if t >= 2 else xd[0].copy()
-        for _ in range(passes):
-            cert = _certainty(pred, cm.shape, _REACH, mask_erosion) if masked else None
-            field = PhaseField(filt(frames[t], cert))
-            xd[t] = pred = _dense_step(field, pred, dense, tgt_d, nbr_d, k, spacing)
-        maps.append(field.pm)
-        prior = ctrl + np.median((xd[t] - dense)[nbr_c], axis=1)
-        x, res, amp, dev = _control_step(field, tgt_c, prior, xc[t - 1, :n_tag], k, spacing)
-        x_s, res_s = xd[t, sel], np.full(len(sel), np.inf)
-        if refiner is not None:
-            x_s, res_s = refiner.step(frames[t], _certainty(xd[t], cm.shape, _REACH), x_s)
-        amp_s = field.sample(x_s)[2]
-        xc[t] = np.concatenate([x, x_s])
-        resid[t] = np.concatenate([res, res_s])
-        amp, dev = np.concatenate([amp, amp_s]), np.concatenate([dev, np.zeros(len(sel))])
-        conf[t] = np.clip(np.min(amp / amp_ref, axis=1), 0, 1) / (1 + (dev / (0.35 * spacing)) ** 4)
-        conf[t][~np.isfinite(resid[t])] = 0.0
-        # tag contrast over the point and its dense neighbourhood, in noise units
-        amp_d = np.min(field.sample(xd[t])[2], axis=1)
-        local = np.minimum(np.min(amp, axis=1), np.median(amp_d[nbr_s], axis=1))
-        snr[t] = local / filt.noise_amplitude(_noise_sigma(frames[t]))
-    if smooth_frames:
-        xc = _smooth_time(xc, (resid < _CONVERGED), smooth_frames)
-
-    kind = np.concatenate([kind, np.full(len(sel), DENSE)])
-    direc = np.concatenate([direc, np.zeros(len(sel), int)])
-    grad_c = np.concatenate([grad_c, np.zeros((len(sel), 2, 2))])
-    tracks = _assemble(xc + lo, kind, direc, grad_c, conf, resid, m, geometry, motion_px,
-                       snr >= min_tag_snr, plane_index)
-    if not return_phase:
-        return tracks
-    return tracks, _uncrop(maps, imgs.shape, crop)
+def _sample(values: float | np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A constant, or a map (rows, cols) sampled bilinearly at points (N, 2) ``(i, j)``."""
+    if np.isscalar(values) or np.ndim(values) == 0:
+        return np.full(len(x), float(values))
+    finite = np.where(np.isfinite(values), values, 1e300)
+    return ndimage.map_coordinates(finite, [x[:, 1], x[:, 0]], order=1, mode="nearest")
 
 
 def _noise_sigma(image: np.ndarray) -> float:
@@ -416,16 +499,18 @@ def _smooth_time(x, ok, half):
     return out
 
 
-def _ed_targets(kind, direc):
-    """Phase pairs of the control points: (pi, pi) intersections, (pi, 0)/(0, pi) lines."""
-    tgt = np.full((len(kind), 2), np.pi)
-    line = kind == TAG_LINE
-    tgt[line & (direc == 0), 1] = 0.0
-    tgt[line & (direc == 1), 0] = 0.0
+def _ed_targets(kind, direc, n_dir):
+    """ED phases of the control points, (N, D): (pi, pi) intersections, (pi, 0)/(0, pi)
+    grid tag lines, pi on stripe tag lines."""
+    tgt = np.full((len(kind), n_dir), np.pi)
+    if n_dir == 2:
+        line = kind == TAG_LINE
+        tgt[line & (direc == 0), 1] = 0.0
+        tgt[line & (direc == 1), 0] = 0.0
     return tgt
 
 
-def _assemble(full, kind, direc, grad_c, conf, resid, mask, geometry, motion_px,
+def _assemble(full, kind, direc, grad, conf, resid, mask, geometry, motion_px,
               contrast, plane_index) -> ControlTracks:
     rows, cols = mask.shape
     inside = (
@@ -442,11 +527,11 @@ def _assemble(full, kind, direc, grad_c, conf, resid, mask, geometry, motion_px,
     )
     n_ctrl = len(kind)
     basis = np.zeros((n_ctrl, 3, 2))
-    basis[kind != TAG_LINE] = geometry.basis
-    line = kind == TAG_LINE
-    g = grad_c[np.arange(n_ctrl), direc][line] / geometry.spacing
+    one = direc >= 0  # one observed direction: the ED normal of tag set ``direc``
+    basis[~one] = geometry.basis
+    g = grad[np.flatnonzero(one), direc[one]] / geometry.spacing
     normal = g @ geometry.basis.T
-    basis[line, :, 0] = normal / np.linalg.norm(normal, axis=1, keepdims=True)
+    basis[one, :, 0] = normal / np.linalg.norm(normal, axis=1, keepdims=True)
     positions = geometry.index_to_physical(full)
     return ControlTracks(
         ed_positions=positions[0].copy(),
@@ -462,9 +547,10 @@ def _assemble(full, kind, direc, grad_c, conf, resid, mask, geometry, motion_px,
 
 def _uncrop(maps: list[PhaseMap], shape, crop) -> PhaseMap:
     n_frames, rows, cols = shape
-    phase = np.zeros((n_frames, 2, rows, cols))
-    amp = np.zeros((n_frames, 2, rows, cols))
-    kv = np.zeros((n_frames, 2, rows, cols, 2))
+    n_dir = maps[0].phase.shape[0]
+    phase = np.zeros((n_frames, n_dir, rows, cols))
+    amp = np.zeros((n_frames, n_dir, rows, cols))
+    kv = np.zeros((n_frames, n_dir, rows, cols, 2))
     for f, pm in enumerate(maps):
         phase[f][:, crop[0], crop[1]] = pm.phase
         amp[f][:, crop[0], crop[1]] = pm.amplitude
@@ -472,7 +558,15 @@ def _uncrop(maps: list[PhaseMap], shape, crop) -> PhaseMap:
     return PhaseMap(phase, amp, kv)
 
 
-def track_study(study: CineStudy, *, workers: int = 2, **options) -> ControlTracks:
+def track_study(
+    study: CineStudy,
+    *,
+    tags: TagSpec = None,
+    lattices: dict[str, TagLattice] | None = None,
+    workers: int = 2,
+    progress: Callable[[float, str], object] | None = None,
+    **options,
+) -> ControlTracks:
     """Track the control points of every labelled plane of a study.
 
     Parameters
@@ -480,8 +574,18 @@ def track_study(study: CineStudy, *, workers: int = 2, **options) -> ControlTrac
     study : CineStudy
         Planes with ED label maps; the myocardium is ``study.myocardium_label``.
         Planes whose label map holds no myocardium contribute no points.
+    tags : TagOptions or mapping, optional
+        What is known of the tags, for all planes or per plane name or kind
+        (:data:`~sdm_logic.tagging.geometry.TagSpec`); the rest is detected.
+    lattices : dict of str to TagLattice, optional
+        Tag lattices by plane name, already found (e.g. by
+        :func:`~sdm_logic.tagging.geometry.study_lattices`); ``tags`` is then
+        not used.
     workers : int
         Planes tracked in parallel threads.
+    progress : callable, optional
+        ``progress(fraction, message)`` after every tracked frame of every
+        plane; returning False cancels (:class:`~sdm_logic.errors.CancelledError`).
     **options
         Keyword options of :func:`track_plane`.
 
@@ -490,8 +594,9 @@ def track_study(study: CineStudy, *, workers: int = 2, **options) -> ControlTrac
     ControlTracks
         All planes' points, ``plane`` indexing ``study.planes``.
     """
-    if options.pop("return_phase", False):
-        raise ParameterError("track_study: return_phase is only available from track_plane")
+    for key in ("return_phase", "lattice", "tag_spacing", "tag_angles", "tag_pattern"):
+        if key in options:
+            raise ParameterError(f"track_study: {key} is per plane: use tags= (TagOptions)")
     jobs = []
     for n, p in enumerate(study.planes):
         if p.labels is None:
@@ -504,10 +609,29 @@ def track_study(study: CineStudy, *, workers: int = 2, **options) -> ControlTrac
             f"study {study.name}: no plane has myocardium (label {study.myocardium_label}) "
             "in its ED label map; check myocardium_label"
         )
+    if lattices is None:
+        lattices = study_lattices(study, tags)
+    done, total, lock = [0], sum(p.images.shape[0] - 1 for _, p, _ in jobs), threading.Lock()
+    cancelled = threading.Event()
+
+    def report(name):
+        def frame_done(t, n_frames):
+            if cancelled.is_set():
+                return False
+            with lock:
+                done[0] += 1
+                answer = None if progress is None else progress(
+                    done[0] / max(total, 1), f"tracking {name}: frame {t}/{n_frames}"
+                )
+            if answer is False:
+                cancelled.set()
+            return answer
+        return frame_done
 
     def run(job):
         n, p, mask = job
-        return track_plane(p.images, mask, p.geometry, plane_index=n, name=p.name, **options)
+        return track_plane(p.images, mask, p.geometry, lattice=lattices[p.name], plane_index=n,
+                           name=p.name, progress=report(p.name), **options)
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         tracks = list(pool.map(run, jobs))
