@@ -23,7 +23,15 @@ from .phantom import LVMotion, Phantom, PhantomParameters, simulate, write_phant
 from .pipeline import AnalysisResult, SDMParameters, analyze, compare_methods
 from .solver import Fit, SparseDeformableModel
 from .strain import Strain, StrainCurves, aha_segments, deformation_gradients, green_lagrange
-from .tagging import ControlTracks, estimate_tag_wavevectors, phase_maps, track_plane, track_study
+from .tagging import (
+    ControlTracks,
+    TagOptions,
+    detect_lattice,
+    estimate_tag_wavevectors,
+    phase_maps,
+    track_plane,
+    track_study,
+)
 from .vtkio import atomic_output_dir, frame_grid, write_series
 
 __version__ = "0.1.0"
@@ -68,6 +76,8 @@ __all__ = [
     "track_study",
     "phase_maps",
     "estimate_tag_wavevectors",
+    "TagOptions",
+    "detect_lattice",
     "register_rigid",
     "register_affine",
     "register_nonrigid",

@@ -40,6 +40,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--la-labels", nargs="+", default=[], help="ED label maps of --la")
     run.add_argument("--rv-insertion", help="anterior RV insertion point x,y,z (mm, LPS)")
     run.add_argument("--out", required=True, help="new or empty output folder")
+    run.add_argument(
+        "--tag-spacing", nargs="+", metavar="[PLANE:]MM",
+        help="tag spacing, mm, for all planes or per plane/kind (SA:7 LA1:8); default: detected",
+    )
+    run.add_argument(
+        "--tag-angles", nargs="+", metavar="[PLANE:]DEG,DEG|DEG|stripe|grid",
+        help="tag normal angles, degrees in the image axes (README), for all planes or per "
+             "plane/kind, e.g. SA:45,-45 LA1:0,90 LA2:stripe; default: detected",
+    )
     _solver_options(run)
     run.add_argument("--force", action="store_true", help="replace a non-empty --out")
     run.set_defaults(func=_cmd_run)
@@ -104,7 +113,23 @@ def _parameters(args: argparse.Namespace):
     given = {k: v for k, v in given.items() if v is not None}
     if hasattr(args, "dense_spacing"):  # absent unless given
         given["dense_spacing"] = _dense_spacing(args.dense_spacing)
+    if getattr(args, "tag_spacing", None) or getattr(args, "tag_angles", None):
+        from .tagging import parse_tag_options
+
+        given["tags"] = parse_tag_options(args.tag_spacing, args.tag_angles)
     return SDMParameters(**given)
+
+
+def _print_tags(tag_geometry: dict) -> None:
+    """One stderr line per plane: the tags tracked (pattern, spacing, angles, peak ratios)."""
+    for name, g in tag_geometry.items():
+        ratios = "/".join("given" if r is None else f"{r:.0f}" for r in g["peak_ratio"])
+        print(
+            f"sdm run: {name}: {g['pattern']} tags ({g['source']}), spacing "
+            + "/".join(f"{v:.3g}" for v in g["spacing_mm"]) + " mm, angles "
+            + "/".join(f"{v:.1f}" for v in g["angle_deg"]) + f" deg, peak ratio {ratios}",
+            file=sys.stderr,
+        )
 
 
 def _progress_bar(desc: str):
@@ -153,6 +178,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             write_result_into(tmp, result)
         finally:
             bar.close()
+        _print_tags(result.tag_geometry)
     print(f"sdm run: wrote {args.out}")
     return 0
 

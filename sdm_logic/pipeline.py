@@ -21,7 +21,7 @@ from .imageio import CineStudy
 from .model import MeshlessModel, build_model
 from .solver import METHODS, Fit, Method, SparseDeformableModel
 from .strain import Strain, StrainCurves, compute, curves
-from .tagging import ControlTracks, track_study
+from .tagging import ControlTracks, TagOptions, TagSpec, study_lattices, track_study
 from .vtkio import frame_grid, surface_series
 
 __all__ = [
@@ -70,6 +70,11 @@ class SDMParameters:
         comes out about half the truth; measured on the phantom
         (``benchmarks/bench_accuracy.py``), 0.3 mm recovers it (peak Err error
         -0.03 against -0.21) at a lower mean deformation error, 0.4 mm does not.
+    tags : TagOptions or mapping of str to TagOptions, optional
+        What is known of the tags (spacing mm, angles deg, grid or stripes), for
+        every plane or by plane name (``"LA2"``) or kind (``"SA"``, ``"LA"``);
+        None: detected per plane from the ED spectrum
+        (:mod:`sdm_logic.tagging.geometry`).
     tracking : dict
         Further keyword options of :func:`sdm_logic.tagging.track_plane`.
     """
@@ -82,6 +87,7 @@ class SDMParameters:
     spacing: float | None = None
     reference_frame: int = 0
     dense_spacing: float | None = 0.3
+    tags: TagSpec = None
     tracking: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -98,6 +104,19 @@ class SDMParameters:
         ):
             raise ParameterError(
                 f"dense_spacing must be > 0 mm or None, got {self.dense_spacing}"
+            )
+        per_plane = {"tag_spacing", "tag_angles", "tag_pattern", "lattice"} & set(self.tracking)
+        if per_plane:
+            raise ParameterError(
+                f"tracking options {sorted(per_plane)} are per plane: give "
+                "tags=TagOptions(spacing=..., angles=...) or a dict of them by plane name"
+            )
+        if not (self.tags is None or isinstance(self.tags, TagOptions) or (
+            isinstance(self.tags, dict) and all(isinstance(v, TagOptions)
+                                                for v in self.tags.values())
+        )):
+            raise ParameterError(
+                "tags must be None, a TagOptions or a dict of plane name/kind to TagOptions"
             )
 
     def to_dict(self) -> dict[str, Any]:
@@ -131,6 +150,9 @@ class AnalysisResult:
         Seconds per stage.
     notes : list of str
         Caveats of this analysis (e.g. no long-axis planes).
+    tag_geometry : dict of str to dict
+        Per plane name, the tags tracked (``TagLattice.describe``: pattern,
+        spacings mm, angles deg in the image and normals in LPS, peak ratios).
     """
 
     study: CineStudy
@@ -143,6 +165,7 @@ class AnalysisResult:
     curves: StrainCurves
     timings: dict[str, float]
     notes: list[str]
+    tag_geometry: dict[str, dict] = field(default_factory=dict)
 
     @property
     def positions(self) -> np.ndarray:
@@ -238,11 +261,24 @@ def _check_study(study: CineStudy) -> None:
 
 def _prepare(
     study: CineStudy, params: SDMParameters, progress: Progress | None, timings: dict
-) -> tuple[ControlTracks, np.ndarray, np.ndarray, MeshlessModel, list[str]]:
+) -> tuple[ControlTracks, np.ndarray, np.ndarray, MeshlessModel, list[str], dict]:
     _check_study(study)
     _report(progress, 0.0, "tracking tags")
     t0 = time.perf_counter()
-    tracks = track_study(study, **({"dense_spacing": params.dense_spacing} | params.tracking))
+    lattices = study_lattices(study, params.tags)
+    planes = {p.name: p for p in study.planes}
+    geometry = {
+        name: lat.describe(planes[name].geometry.spacing, planes[name].geometry.basis)
+        for name, lat in lattices.items()
+    }
+
+    def tracking_progress(fraction: float, message: str):
+        return None if progress is None else progress(0.45 * fraction, message)
+
+    tracks = track_study(
+        study, lattices=lattices, progress=tracking_progress,
+        **({"dense_spacing": params.dense_spacing} | params.tracking),
+    )
     timings["tracking"] = time.perf_counter() - t0
     basis, used, notes = control_observations(study, tracks)
     _report(progress, 0.5, "building the meshless model")
@@ -254,7 +290,7 @@ def _prepare(
         neighbors=params.neighbors,
     )
     timings["model"] = time.perf_counter() - t0
-    return tracks, basis, used, model, notes
+    return tracks, basis, used, model, notes, geometry
 
 
 def _fit(
@@ -294,7 +330,7 @@ def compare_methods(
     """
     params = params or SDMParameters()
     timings: dict[str, float] = {}
-    tracks, basis, used, model, notes = _prepare(study, params, progress, timings)
+    tracks, basis, used, model, notes, geometry = _prepare(study, params, progress, timings)
     _report(progress, 0.6, "factorizing the sparse deformable model")
     t0 = time.perf_counter()
     sdm = SparseDeformableModel(model.points, graph=model.graph)
@@ -315,7 +351,7 @@ def compare_methods(
         t_strain = time.perf_counter() - t0
         results[method] = AnalysisResult(
             study, p, tracks, used, model, fit, strain, crv,
-            {**timings, "motion": t_fit, "strain": t_strain}, list(notes),
+            {**timings, "motion": t_fit, "strain": t_strain}, list(notes), geometry,
         )
     _report(progress, 1.0, "done")
     return results

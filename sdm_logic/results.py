@@ -45,6 +45,7 @@ def summary_of(result: AnalysisResult) -> dict[str, Any]:
         "frames": int(result.study.n_frames),
         "frame_times_s": result.frame_times.tolist(),
         "planes": [p.name for p in result.study.planes],
+        "tag_geometry": result.tag_geometry,
         "model_points": int(len(result.model.points)),
         "control_points": int(result.used.sum()),
         "tracked_points": int(len(result.used)),

@@ -4,7 +4,9 @@ Components 1-2 of the system of Yu et al. (IPMI 2013, Sec. 2.3): grid-tagged cin
 planes -> :class:`ControlTracks` for the sparse deformable model.
 """
 
+from .geometry import TagOptions, TagSpec, parse_tag_options, plane_lattice, study_lattices
 from .harp import PhaseField, find_phase_points, newton_search
+from .lattice import TagLattice, detect_lattice
 from .phase import PhaseMap, estimate_tag_wavevectors, gabor_bank, phase_maps, wrap
 from .tracking import track_plane, track_study
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
@@ -24,4 +26,11 @@ __all__ = [
     "PhaseField",
     "newton_search",
     "find_phase_points",
+    "TagLattice",
+    "TagOptions",
+    "TagSpec",
+    "detect_lattice",
+    "parse_tag_options",
+    "plane_lattice",
+    "study_lattices",
 ]

@@ -1,0 +1,196 @@
+"""Tests of sdm_logic.tagging.lattice and .geometry: which tags a plane has.
+
+Analytic images of the two SPAMM signal models (the magnitude of
+``f cos a cos b + (1 - f)`` and the saturation model ``1 - (1 - g) f``), with a
+blood pool whose tags carry a large relaxed offset (so that the harmonics at
+``(k1 +- k2) / 2`` are strong), statically tagged chest wall, dark lung and
+Rician noise.  Detection is judged against the wave vectors put in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sdm_logic import ParameterError, PlaneGeometry, TrackingError
+from sdm_logic.tagging import (
+    TagLattice,
+    TagOptions,
+    detect_lattice,
+    parse_tag_options,
+    plane_lattice,
+)
+from sdm_logic.tagging.lattice import canonical
+
+
+def tagged_disc(
+    *, size=128, spacing=7.0, angles=(45.0, -45.0), snr=10.0, f_myo=0.97, f_blood=0.35,
+    model="spamm", stripe=False, seed=0, spacing2=None,
+):
+    """ED image (rows, cols) of a tagged heart-like disc and its myocardium mask."""
+    rng = np.random.default_rng(seed)
+    jj, ii = np.mgrid[0:size, 0:size].astype(float)
+    c = size / 2 + 0.3
+    r = np.hypot(ii - c, jj - c)
+    spacings = (spacing, spacing if spacing2 is None else spacing2)
+    th = np.deg2rad(angles)
+    psi = [np.pi / s * (np.cos(t) * ii + np.sin(t) * jj) + 0.7 * n
+           for n, (s, t) in enumerate(zip(spacings, th, strict=True))]
+    psi = psi[:1] if stripe else psi
+
+    def pattern(f):
+        if model == "spamm":
+            return np.abs(f * np.prod([np.cos(p) for p in psi], 0) + 1 - f)
+        return 1 - (1 - np.prod([np.sin(p) ** 2 for p in psi], 0)) * f
+
+    myo = (r >= 0.18 * size) & (r <= 0.27 * size)
+    blood = r < 0.18 * size
+    chest = (r >= 0.33 * size) & (r <= 0.45 * size)
+    img = np.where(myo, pattern(f_myo), np.where(
+        blood, 1.2 * pattern(f_blood), np.where(chest, 0.75 * pattern(f_myo), 0.08)))
+    noise = rng.normal(0, 1 / snr, (2, size, size))
+    return np.hypot(img + noise[0], noise[1]), myo
+
+
+def _line_errors(found: np.ndarray, spacings, angles) -> tuple[np.ndarray, np.ndarray]:
+    """Angle (deg, as lines) and relative spacing errors of found wave vectors vs the truth."""
+    th = np.deg2rad(angles)
+    truth = canonical(2 * np.pi / np.asarray(spacings)[:, None]
+                      * np.stack([np.cos(th), np.sin(th)], 1))
+    a_f = np.degrees(np.arctan2(found[:, 1], found[:, 0]))
+    a_t = np.degrees(np.arctan2(truth[:, 1], truth[:, 0]))
+    d = np.abs((a_f[:, None] - a_t[None] + 90) % 180 - 90)
+    match = d.argmin(axis=1)
+    assert len(set(match)) == len(match), "two found sets matched one true set"
+    sp_f = 2 * np.pi / np.hypot(*found.T)
+    sp_t = 2 * np.pi / np.hypot(*truth.T)
+    return d.min(axis=1), np.abs(sp_f / sp_t[match] - 1)
+
+
+@pytest.mark.parametrize("model", ["spamm", "saturation"])
+@pytest.mark.parametrize("spacing", [4.0, 7.0, 12.0])
+def test_grid_sweep_over_angles(model, spacing):
+    """Every 15 degrees: both sets within 1 degree and 2 %, never a harmonic."""
+    worst_angle = worst_spacing = 0.0
+    for n, a in enumerate(np.arange(0.0, 180.0, 15.0)):
+        img, mask = tagged_disc(spacing=spacing, angles=(a, a + 90), model=model, seed=n)
+        lat = detect_lattice(img, mask)
+        assert lat.pattern == "grid", (a, lat)
+        da, ds = _line_errors(lat.wavevectors, [spacing] * 2, (a, a + 90))
+        worst_angle, worst_spacing = max(worst_angle, da.max()), max(worst_spacing, ds.max())
+    assert worst_angle < 1.0 and worst_spacing < 0.02, (worst_angle, worst_spacing)
+
+
+@pytest.mark.parametrize("model", ["spamm", "saturation"])
+def test_stripes_are_one_set_not_their_half_harmonic(model):
+    for n, (sp, a) in enumerate([(4.0, 10.0), (7.0, 100.0), (10.0, 57.0)]):
+        img, mask = tagged_disc(spacing=sp, angles=(a, a + 90), model=model, stripe=True, seed=n)
+        lat = detect_lattice(img, mask)
+        assert lat.pattern == "stripe"
+        da, ds = _line_errors(lat.wavevectors, [sp], (a,))
+        assert da.max() < 1.0 and ds.max() < 0.02
+
+
+def test_unequal_spacings_and_oblique_sets():
+    img, mask = tagged_disc(spacing=5.0, spacing2=8.0, angles=(20.0, 95.0), snr=8.0)
+    lat = detect_lattice(img, mask)
+    da, ds = _line_errors(lat.wavevectors, [5.0, 8.0], (20.0, 95.0))
+    assert lat.pattern == "grid" and da.max() < 1.0 and ds.max() < 0.02
+
+
+def test_the_offset_harmonic_is_not_a_tag_set():
+    """Blood's (k1 +- k2)/2 peaks (45 degrees off, 1/sqrt 2 of the frequency) are strong."""
+    img, mask = tagged_disc(spacing=7.0, angles=(0.0, 90.0), f_blood=0.2)
+    lat = detect_lattice(img, mask)
+    da, ds = _line_errors(lat.wavevectors, [7.0, 7.0], (0.0, 90.0))
+    assert da.max() < 1.0 and ds.max() < 0.02
+    assert lat.harmonics >= 2  # sums/differences or halves were seen and explained
+
+
+def test_untagged_and_too_fine_tags_are_refused():
+    rng = np.random.default_rng(0)
+    _, mask = tagged_disc()
+    flat = np.abs(1 + rng.normal(0, 0.1, mask.shape))
+    with pytest.raises(TrackingError, match="untagged"):
+        detect_lattice(flat, mask)
+    fine, mask = tagged_disc(spacing=2.4, angles=(0.0, 90.0), snr=30)
+    with pytest.raises(TrackingError, match="finer than 3 pixels|untagged"):
+        detect_lattice(fine, mask)
+
+
+def test_nearly_parallel_sets_are_refused():
+    img, mask = tagged_disc(spacing=7.0, spacing2=6.0, angles=(30.0, 40.0), snr=20)
+    with pytest.raises(TrackingError, match="parallel"):
+        detect_lattice(img, mask)
+
+
+def test_expected_pattern_mismatch_names_what_was_found():
+    img, mask = tagged_disc(stripe=True)
+    with pytest.raises(TrackingError, match="one tag set .* but grid tags were given"):
+        detect_lattice(img, mask, pattern="grid", name="LA2")
+
+
+# ------------------------------------------------------------------ options
+GEO = PlaneGeometry(np.zeros(3), np.eye(3), (1.3, 1.3), 8.0)
+
+
+def test_given_spacing_and_angles_need_no_spectrum():
+    flat = np.ones((64, 64))
+    lat = plane_lattice(flat, None, GEO, TagOptions(spacing=7.0, angles=(0.0, 90.0)))
+    assert lat.source == "given" and lat.pattern == "grid"
+    np.testing.assert_allclose(lat.spacing_px(), 7.0 / 1.3)
+    d = lat.describe(GEO.spacing, GEO.basis)
+    assert d["angle_deg"] == [0.0, 90.0] and d["spacing_mm"] == [7.0, 7.0]
+    np.testing.assert_allclose(d["normal_lps"], [[1, 0, 0], [0, 1, 0]], atol=1e-12)
+
+
+def test_given_angles_correct_a_detected_spacing():
+    img, mask = tagged_disc(spacing=7.0, angles=(30.0, 120.0))
+    lat = plane_lattice(img, mask, GEO, TagOptions(angles=(31.0, 121.0)))
+    assert lat.source == "mixed"
+    d = lat.describe(GEO.spacing, GEO.basis)
+    assert d["angle_deg"] == [31.0, 121.0]
+    np.testing.assert_allclose(lat.spacing_px(), 7.0, rtol=0.02)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"angles": (10.0, 20.0)}, "nearly parallel"),
+        ({"angles": (1.0, 2.0, 3.0)}, "one .stripes. or two"),
+        ({"spacing": -1.0}, "positive"),
+        ({"pattern": "diamond"}, "pattern"),
+        ({"angles": (0.0,), "pattern": "grid"}, "stripe tags, not grid"),
+    ],
+)
+def test_bad_tag_options(kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        TagOptions(**kwargs)
+
+
+def test_too_fine_given_spacing_is_refused():
+    with pytest.raises(TrackingError, match="below the 3-pixel minimum"):
+        plane_lattice(np.ones((64, 64)), None, GEO, TagOptions(spacing=3.0, angles=(0.0, 90.0)))
+
+
+def test_cli_words_parse_to_per_plane_options():
+    spec = parse_tag_options(["7"], ["SA:45,-45", "LA1:0,90", "LA2:stripe"])
+    assert spec == {
+        "*": TagOptions(spacing=7.0),
+        "SA": TagOptions(spacing=7.0, angles=(45.0, -45.0)),
+        "LA1": TagOptions(spacing=7.0, angles=(0.0, 90.0)),
+        "LA2": TagOptions(spacing=7.0, pattern="stripe"),
+    }
+    assert parse_tag_options(None, ["30,120"]) == TagOptions(angles=(30.0, 120.0))
+    assert parse_tag_options(None, None) is None
+    with pytest.raises(ParameterError, match="cannot read 'LA1:zero'"):
+        parse_tag_options(None, ["LA1:zero"])
+
+
+def test_lattice_describe_reports_lps_normals_of_an_oblique_plane():
+    q, _ = np.linalg.qr(np.array([[0.8, 0.3, 0.5], [-0.4, 0.9, 0.1], [0.2, -0.1, 0.95]]))
+    geo = PlaneGeometry(np.zeros(3), q, (0.1, 0.2), 1.0)
+    k = np.array([[2 * np.pi / 7, 0.0]])  # 7 px = 0.7 mm stripes, normal along i
+    d = TagLattice(k, np.array([100.0])).describe(geo.spacing, geo.basis)
+    np.testing.assert_allclose(d["normal_lps"][0], q[:, 0], atol=1e-5)
+    assert d["spacing_mm"] == [0.7] and d["pattern"] == "stripe"
