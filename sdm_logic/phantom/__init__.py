@@ -4,9 +4,13 @@ A thick-walled truncated prolate LV (mouse-sized by default) moves with an
 analytic, smooth and invertible map (:class:`LVMotion`): radial thickening,
 circumferential and longitudinal shortening, apex-to-base twist, and an
 optional infarct territory with little or no active contraction.  The
-simulator forms 1-1 SPAMM grid-tagged cine images of SA and LA planes with
-tag fading, blood-pool washout, static chest-wall tissue, partial volume,
-point-spread blur and Rician noise (:mod:`.imaging`).
+simulator forms 1-1 SPAMM tagged cine images (grid or stripes per plane kind,
+any tag angle, raised-cosine or signed magnitude-SPAMM signal) of SA and LA
+planes with tag fading, a faster relaxing blood tag, static chest-wall
+tissue, partial volume, point-spread blur and Rician noise (:mod:`.imaging`).
+Protocols: ``PhantomParameters()`` (= ``PhantomParameters.preset("mouse")``)
+and ``PhantomParameters.preset("human")``; ``params.scaled(length, time)``
+multiplies every length and time.
 
 API
 ---
@@ -14,7 +18,8 @@ API
 :class:`Phantom`:
 
 - ``ph.study`` - :class:`~sdm_logic.imageio.CineStudy`: SA planes ``SA0..`` base
-  to apex, then ``LA1`` (4-chamber) and ``LA2``; ED labels (2 myocardium,
+  to apex, then ``LA1..LAm`` at ``la_angles_deg`` about the long axis
+  (default ``LA1`` 4-chamber and ``LA2``); ED labels (2 myocardium,
   3 blood pool: a pixel takes the label of its centre on the slice centre);
   ``rv_insertion`` (anterior RV insertion on the mid-ventricular epicardium).
 - ``ph.motion`` - :class:`LVMotion`: ``forward(X, frame)``, ``inverse(x, frame)``,
@@ -26,9 +31,9 @@ API
   ``contractility(X)``, ``wall_coordinates(X)``, ``sample_myocardium()``,
   ``apex``, ``base_center``, ``long_axis`` (unit, apex -> base),
   ``endo_surface``/``epi_surface`` (pyvista), ``frame_times``.
-- ``ph.tag_phase(plane_index, X) -> (..., 2)`` - unwrapped ED tag phases of
-  material points for the two tag directions of that plane
-  (``ph.tags[plane_index]``).
+- ``ph.tag_phase(plane_index, X) -> (..., K)`` - unwrapped ED tag phases of
+  material points for the ``K`` tag directions of that plane (2 grid,
+  1 stripes; ``ph.tags[plane_index]``).
 - ``ph.apparent_inplane(plane_index, ij_ed (m, 2), frame) -> (m, 2)`` - where
   the tag point seen at pixel ``ij_ed`` at ED appears in the same plane at
   ``frame`` (the in-plane crossing of the material curve with the same pair of
@@ -36,8 +41,8 @@ API
 - ``ph.ground_truth(points=None)`` - dict of arrays (``ground_truth.npz``).
 - ``ph.es_frame`` - frame closest to end-systole.
 
-``write_phantom(ph, out_dir)`` writes ``sa.nii.gz``, ``la1.nii.gz``,
-``la2.nii.gz``, the matching ``*_labels.nii.gz``, ``ground_truth.npz`` and
+``write_phantom(ph, out_dir)`` writes ``sa.nii.gz``, ``la1.nii.gz`` ...
+(one per LA plane), the matching ``*_labels.nii.gz``, ``ground_truth.npz`` and
 ``phantom.json``; ``preview_figure(ph, png)`` draws the README figure.
 
 Guarantees (tested): ``inverse(forward(X))`` equals ``X`` to 1e-9 mm;
@@ -49,11 +54,12 @@ differences.
 from .imaging import TagPattern
 from .motion import LVMotion, activation_curve
 from .output import preview_figure, write_phantom
-from .parameters import PhantomParameters
+from .parameters import PRESETS, PhantomParameters
 from .simulate import Phantom, simulate
 
 __all__ = [
     "PhantomParameters",
+    "PRESETS",
     "LVMotion",
     "Phantom",
     "TagPattern",

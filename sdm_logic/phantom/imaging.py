@@ -1,19 +1,36 @@
 """Imaging planes, SPAMM tag patterns and tagged-MRI image formation.
 
-Signal model per material sample (normalised so untagged myocardium = 1):
-1-1 SPAMM with 90 degrees per direction, applied in two orthogonal in-plane
-directions at ED, gives the longitudinal magnetisation
-``g = (1 - cos phi_1)/2 * (1 - cos phi_2)/2`` (dark tag lines at
-``phi = 0 mod 2 pi``).  It recovers as ``1 - (1 - g) exp(-t / tag_fading)``
-(effective T1 including readout saturation).  Myocardium carries ``g`` of its
-ED material point (``X = phi_t^{-1}(x)``); the blood pool sees ``g`` at the
-pixel with an extra washout factor ``exp(-t / blood_washout)`` (inflow of
-untagged blood); static chest-wall tissue beyond ``chest_gap`` outside the ED
-epicardium and the dark lung/pericardial gap are Eulerian and keep their tags.
-Each pixel averages ``supersampling^2`` in-plane samples times
-``slice_samples`` samples through a rectangular slice profile (partial volume),
-then a Gaussian point-spread blur of ``psf_sigma`` pixels and Rician noise
-(``sigma = myocardium_signal / snr`` per channel) are applied.
+Signal model per material sample (normalised so untagged myocardium = 1).
+Each plane carries one (stripes) or two orthogonal (grid) tag sets applied at
+ED, with unit in-plane normals ``n_k`` and the tag phase
+``phi_k = 2 pi n_k . (X - origin) / tag_spacing`` (dark tag lines at
+``phi_k = 0 mod 2 pi``, ``tag_spacing`` apart).  The tagged longitudinal
+magnetisation ``g`` of an ED point depends on ``tag_model``:
+
+- ``"raised_cosine"`` (default): ``g = prod_k (1 - cos phi_k) / 2`` in [0, 1].
+- ``"spamm"``: the signed 1-1 SPAMM magnetisation
+  ``g = prod_k cos psi_k`` in [-1, 1] with ``psi_k = pi d_k / tag_spacing - pi / 2``
+  (``d_k = n_k . (X - origin)``; i.e. ``cos psi_k = sin(phi_k / 2)``), so
+  that ``|g|`` has its dark lines ``tag_spacing`` apart at the same places.
+  Note ``g_raised_cosine = g_spamm ** 2``.
+
+Both recover as ``m = 1 - (1 - g) f`` with ``f = exp(-t / tag_fading)``
+(effective T1 including readout saturation), i.e. ``f g + (1 - f)``: for
+``"spamm"`` with a grid ``f cos psi_1 cos psi_2 + (1 - f)``, with stripes
+``f cos psi_1 + (1 - f)``.  Myocardium carries ``g`` of its ED material point
+(``X = phi_t^{-1}(x)``); the blood pool is tagged at ED at the pixel and
+relaxes faster, ``f_blood = f exp(-t / blood_washout)`` (inflow of untagged
+blood: the blood tag offset ``1 - f_blood`` grows quickly); static chest-wall
+tissue beyond ``chest_gap`` outside the ED epicardium and the dark
+lung/pericardial gap are Eulerian and keep their tags.  Each pixel averages
+the signed ``m`` times the tissue signal over ``supersampling^2`` in-plane
+samples times ``slice_samples`` samples through a rectangular slice profile
+(partial volume of the complex voxel signal), then a Gaussian point-spread
+blur of ``psf_sigma`` pixels is applied, complex Gaussian noise
+(``sigma = myocardium_signal / snr`` per channel) is added and the image is
+its magnitude (Rician).  For ``"spamm"`` the noise-free image is therefore
+``|f g + (1 - f)|`` times the tissue signal (magnitude SPAMM, whose spectrum
+has peaks at the tag frequency and at ``k_1 +- k_2`` once ``f < 1``).
 """
 
 from __future__ import annotations
@@ -30,50 +47,74 @@ from .parameters import PhantomParameters
 
 __all__ = ["TagPattern", "plane_geometries", "tag_pattern", "render_planes", "ed_labels"]
 
-DYNAMIC_MARGIN = 0.02
-"""Band (mm) beyond the largest outward wall motion that is recomputed every frame."""
+DYNAMIC_MARGIN_PX = 0.2
+"""Band (pixels) beyond the largest outward wall motion that is recomputed every frame."""
 
 
 @dataclass(frozen=True)
 class TagPattern:
-    """Two orthogonal SPAMM tag directions of one imaging plane.
+    """SPAMM tag sets of one imaging plane: one (stripes) or two orthogonal (grid).
 
     Attributes
     ----------
-    directions : ndarray of shape (2, 3)
-        Unit tag-plane normals (in-plane at ED).
+    directions : ndarray of shape (K, 3)
+        Unit tag-plane normals (in-plane at ED), ``K = 2`` for a grid and 1
+        for stripes.
     origin : ndarray of shape (3,)
-        A point on a dark tag line of both directions (phase 0), mm LPS.
+        A point on a dark tag line of every set (phase 0), mm LPS.
     spacing : float
-        Tag period, mm.
+        Tag period (distance between dark lines), mm.
+    model : {"raised_cosine", "spamm"}, default "raised_cosine"
+        Magnetisation model (module docstring).
     """
 
     directions: np.ndarray
     origin: np.ndarray
     spacing: float
+    model: str = "raised_cosine"
+
+    @property
+    def n_sets(self) -> int:
+        """Number of tag sets: 2 for a grid, 1 for stripes."""
+        return len(self.directions)
 
     def phase(self, X: np.ndarray) -> np.ndarray:
-        """Unwrapped tag phases ``(..., 2)`` (rad) carried by ED material points ``X (..., 3)``."""
+        """Unwrapped tag phases ``(..., K)`` (rad) carried by ED material points ``X (..., 3)``."""
         return (2 * np.pi / self.spacing) * (
             (np.asarray(X, float) - self.origin) @ self.directions.T
         )
 
     def magnetisation(self, X: np.ndarray) -> np.ndarray:
-        """Tagged longitudinal magnetisation ``g`` in [0, 1] at ED points, shape (...)."""
+        """Tagged longitudinal magnetisation ``g`` at ED points, shape (...).
+
+        In [0, 1] for ``"raised_cosine"``, signed in [-1, 1] for ``"spamm"``.
+        """
         ph = self.phase(X)
-        return 0.25 * (1 - np.cos(ph[..., 0])) * (1 - np.cos(ph[..., 1]))
+        if self.model == "spamm":
+            return np.prod(np.sin(0.5 * ph), axis=-1)
+        if self.n_sets == 2:
+            return 0.25 * (1 - np.cos(ph[..., 0])) * (1 - np.cos(ph[..., 1]))
+        return 0.5 * (1 - np.cos(ph[..., 0]))
+
+    def to_local(self, motion: LVMotion) -> TagPattern:
+        """The same pattern in the local frame of ``motion``."""
+        return TagPattern(
+            self.directions @ motion.rotation, motion.to_local(self.origin), self.spacing,
+            self.model,
+        )
 
 
 def plane_geometries(
     params: PhantomParameters, motion: LVMotion
 ) -> list[tuple[PlaneGeometry, str, str]]:
-    """SA planes (base to apex, normal toward the apex) then the two LA planes.
+    """SA planes (base to apex, normal toward the apex) then the LA planes.
 
     Returns
     -------
     planes : list of (PlaneGeometry, kind, name)
-        ``SA0..SA{n-1}``, ``LA1`` (4-chamber: long axis and septum) and ``LA2``
-        (rotated ``la_angle_deg`` about the long axis).
+        ``SA0..SA{n-1}``, then ``LA1..LA{m}`` at ``params.la_view_angles``
+        about the long axis from the septal 4-chamber view (angle 0: long
+        axis and septum); image ``j`` runs base -> apex in every LA plane.
     """
     p, m = params, motion
     rows, cols = p.image_size
@@ -93,21 +134,35 @@ def plane_geometries(
         geo = PlaneGeometry(origin, direction, (sp, sp), p.sa_thickness)
         out.append((geo, "SA", f"SA{k}"))
     septum = np.deg2rad(-60.0)  # septal centre: 60 deg from the insertion, away from the free wall
-    for name, ang in (("LA1", septum), ("LA2", septum + np.deg2rad(p.la_angle_deg))):
+    for k, view in enumerate(p.la_view_angles, start=1):
+        ang = septum + np.deg2rad(view)
         i = np.cos(ang) * ex + np.sin(ang) * ey
         j = -ez
         direction = np.column_stack([i, j, np.cross(i, j)])
         origin = np.asarray(p.heart_center, float) - 0.5 * sp * ((cols - 1) * i + (rows - 1) * j)
-        out.append((PlaneGeometry(origin, direction, (sp, sp), p.la_thickness), "LA", name))
+        out.append((PlaneGeometry(origin, direction, (sp, sp), p.la_thickness), "LA", f"LA{k}"))
     return out
 
 
-def tag_pattern(params: PhantomParameters, geometry: PlaneGeometry) -> TagPattern:
-    """Tag directions of a plane: its image axes rotated by ``tag_angle_deg``."""
-    a = np.deg2rad(params.tag_angle_deg)
+def tag_pattern(
+    params: PhantomParameters, geometry: PlaneGeometry, kind: str, long_axis: np.ndarray
+) -> TagPattern:
+    """Tag sets of a plane of ``kind`` (``"SA"`` or ``"LA"``).
+
+    Grid: the image axes rotated by ``params.tag_angle(kind)``.  Stripes: the
+    first of these directions in SA planes; in LA planes the in-plane
+    projection of the long axis (tag planes normal to the long axis).
+    """
+    a = np.deg2rad(params.tag_angle(kind))
     i, j = geometry.basis.T
     dirs = np.stack([np.cos(a) * i + np.sin(a) * j, -np.sin(a) * i + np.cos(a) * j])
-    return TagPattern(dirs, np.asarray(params.heart_center, float), params.tag_spacing)
+    if params.tag_layout(kind) == "stripe" and kind == "LA":
+        k = geometry.basis @ (geometry.basis.T @ long_axis)
+        dirs = (k / np.linalg.norm(k))[None]
+    elif params.tag_layout(kind) == "stripe":
+        dirs = dirs[:1]
+    return TagPattern(dirs, np.asarray(params.heart_center, float), params.tag_spacing,
+                      params.tag_model)
 
 
 def _pixel_centres(geometry: PlaneGeometry, shape: tuple[int, int]) -> np.ndarray:
@@ -201,7 +256,7 @@ def render_planes(
     n_frames = len(motion.frame_times)
     fades = np.exp(-motion.frame_times / p.tag_fading)
     total, done = len(planes) * n_frames, 0
-    reach = _bulge(motion) + DYNAMIC_MARGIN
+    reach = _bulge(motion) + DYNAMIC_MARGIN_PX * p.pixel_spacing
     out = []
     for (geo, kind, name), tag in zip(planes, tags, strict=True):
         X = _samples(p, geo)
@@ -215,9 +270,7 @@ def render_planes(
         B = (static_w * (1 - g_all)).sum(1)
         pix = np.nonzero(dynamic)[0]
         qd, gd, chest = motion.to_local(X[dynamic]), g_all[dynamic], dist[dynamic] > p.chest_gap
-        local_tag = TagPattern(
-            tag.directions @ motion.rotation, motion.to_local(tag.origin), tag.spacing
-        )
+        local_tag = tag.to_local(motion)
         images = np.empty((n_frames, rows, cols), np.float32)
         sigma = p.myocardium_signal / p.snr
         for f in range(n_frames):

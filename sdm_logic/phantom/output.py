@@ -34,9 +34,9 @@ def write_phantom(
     """Write the study as a user would bring it, plus the ground truth.
 
     Files: ``sa.nii.gz`` (4D x, y, slice, time; slices base to apex),
-    ``la1.nii.gz``, ``la2.nii.gz`` (one slice each), ``sa_labels.nii.gz``,
-    ``la1_labels.nii.gz``, ``la2_labels.nii.gz`` (ED, 2 = myocardium,
-    3 = blood pool), ``ground_truth.npz`` (:meth:`Phantom.ground_truth`) and
+    ``la1.nii.gz`` ... ``la{m}.nii.gz`` (one slice each, one per LA plane;
+    none without LA planes), ``sa_labels.nii.gz``, ``la1_labels.nii.gz`` ...
+    (ED, 2 = myocardium, 3 = blood pool), ``ground_truth.npz`` (:meth:`Phantom.ground_truth`) and
     ``phantom.json`` (parameters, seed, geometry summary).
 
     Parameters
@@ -51,8 +51,8 @@ def write_phantom(
     Returns
     -------
     paths : dict of str to Path
-        Keys ``sa``, ``la1``, ``la2``, ``sa_labels``, ``la1_labels``,
-        ``la2_labels``, ``ground_truth``, ``parameters``.
+        Keys ``sa``, ``sa_labels``, ``la{k}`` and ``la{k}_labels`` per LA
+        plane, ``ground_truth``, ``parameters``.
 
     Raises
     ------

@@ -7,13 +7,29 @@ the phantom for the literature basis of each value).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Literal
 
 import numpy as np
 
 from ..errors import GeometryError, ParameterError
 
-__all__ = ["PhantomParameters"]
+__all__ = ["PhantomParameters", "PRESETS", "TAG_MODELS", "TAG_LAYOUTS"]
+
+TAG_MODELS = ("raised_cosine", "spamm")
+"""Signal models of the tags (:mod:`sdm_logic.phantom.imaging`)."""
+
+TAG_LAYOUTS = ("grid", "stripe")
+"""Tag layouts of a plane kind: two orthogonal tag sets or one."""
+
+LENGTH_FIELDS = (
+    "epi_radius wall_thickness apex_wall_thickness long_axis_length heart_center pixel_spacing "
+    "sa_spacing sa_thickness sa_base_offset la_thickness tag_spacing chest_gap"
+).split()
+"""Parameters in mm (scaled by :meth:`PhantomParameters.scaled`)."""
+
+TIME_FIELDS = ("cycle_length", "tag_fading", "blood_washout")
+"""Parameters in s (scaled by :meth:`PhantomParameters.scaled`)."""
 
 
 def _unit(v, name: str) -> np.ndarray:
@@ -58,12 +74,26 @@ class PhantomParameters:
         ``cycle_length`` R-R interval (s), ``n_frames``; ``image_size``
         (rows, cols), ``pixel_spacing``; ``n_sa`` short-axis slices from the
         base (first slice ``sa_base_offset`` below the ED base) to the apex,
-        ``sa_spacing`` apart, ``sa_thickness`` thick; two long-axis planes
-        (4-chamber, then a plane ``la_angle_deg`` away) ``la_thickness``
-        thick.
+        ``sa_spacing`` apart, ``sa_thickness`` thick (slices above the base
+        or below the apex image no myocardium and are allowed up to a quarter
+        of the long axis beyond the heart, as long as one slice cuts it);
+        long-axis planes ``la_thickness`` thick through the long axis at the
+        angles ``la_angles_deg`` (0 to 4 values, degrees about the long axis
+        from the septal 4-chamber view toward the anterior wall, i.e. the
+        right-handed rotation about the apex -> base axis; default
+        ``(0, la_angle_deg)``: the 4-chamber view and one ``la_angle_deg`` away).
     Image formation
-        ``tag_spacing`` (1-1 SPAMM grid period), ``tag_angle_deg`` rotation of
-        the two tag directions from the image axes, ``tag_fading`` effective
+        ``tag_spacing`` (1-1 SPAMM period: dark tag lines this far apart),
+        ``tag_angle_deg`` rotation of the tag directions from the image axes
+        (all planes); ``sa_tag_angle_deg`` / ``la_tag_angle_deg`` override it
+        for the SA / LA planes (None = ``tag_angle_deg``); ``sa_tags`` /
+        ``la_tags`` ``"grid"`` (two orthogonal tag sets) or ``"stripe"`` (one
+        set: in SA planes the first grid direction; in LA planes the wave
+        vector is the long axis, i.e. tag planes normal to the long axis, and
+        ``la_tag_angle_deg`` is not used); ``tag_model`` ``"raised_cosine"``
+        (saturation pattern recovering to 1) or ``"spamm"`` (signed 1-1 SPAMM
+        magnetisation, magnitude image; :mod:`~sdm_logic.phantom.imaging`);
+        ``tag_fading`` effective
         T1 time constant of tag fading (s), ``blood_washout`` time constant
         of the tag washout in the blood pool (s), ``snr`` untagged myocardial
         signal over the noise standard deviation per channel, ``psf_sigma``
@@ -119,11 +149,68 @@ class PhantomParameters:
     chest_signal: float = 0.75
     lung_signal: float = 0.08
     chest_gap: float = 0.35
+    la_angles_deg: tuple[float, ...] | None = None
+    sa_tag_angle_deg: float | None = None
+    la_tag_angle_deg: float | None = None
+    sa_tags: Literal["grid", "stripe"] = "grid"
+    la_tags: Literal["grid", "stripe"] = "grid"
+    tag_model: Literal["raised_cosine", "spamm"] = "raised_cosine"
 
     def __post_init__(self) -> None:
         self._check_numbers()
+        self._check_tags()
         self._check_geometry()
         self._check_motion()
+
+    # ----------------------------------------------------------- presets
+    @classmethod
+    def preset(cls, name: Literal["mouse", "human"], **changes) -> PhantomParameters:
+        """Parameters of a named protocol (:data:`PRESETS`), with ``changes`` applied.
+
+        ``"mouse"`` is the default (7 T research scanner); ``"human"`` an adult
+        LV on a clinical 1.5 T scanner: 1.3 mm pixels, 7 mm SPAMM grid tags,
+        10 SA slices of 8 mm from base to apex, 2/3/4-chamber LA views 60
+        degrees apart, 25 frames over 900 ms, T1 fading 1 s, SNR 15.
+        """
+        if name not in PRESETS:
+            raise ParameterError(f"unknown phantom preset {name!r}; choose one of {list(PRESETS)}")
+        return cls(**{**PRESETS[name], **changes})
+
+    def scaled(self, length: float = 1.0, time: float = 1.0) -> PhantomParameters:
+        """The same study with every length x ``length`` and every time x ``time``.
+
+        Lengths (:data:`LENGTH_FIELDS`, mm: geometry, ``heart_center``, pixel
+        spacing, slices, tags, ``chest_gap``) and times (:data:`TIME_FIELDS`,
+        s) are multiplied; angles, fractions, counts, image size and signal
+        levels are kept, so the images are the same arrays and the motion is
+        the same map scaled about the LPS origin.
+        """
+        if not (length > 0 and time > 0 and math.isfinite(length) and math.isfinite(time)):
+            raise ParameterError(f"scaled: length and time must be positive, got {length}, {time}")
+        new = {
+            name: (tuple(length * v for v in getattr(self, name))
+                   if name == "heart_center" else length * getattr(self, name))
+            for name in LENGTH_FIELDS
+        }
+        new.update({name: time * getattr(self, name) for name in TIME_FIELDS})
+        return replace(self, **new)
+
+    # ------------------------------------------------------- derived tags
+    @property
+    def la_view_angles(self) -> tuple[float, ...]:
+        """Angles (deg) of the LA planes about the long axis from the 4-chamber view."""
+        if self.la_angles_deg is None:
+            return (0.0, self.la_angle_deg)
+        return tuple(float(a) for a in self.la_angles_deg)
+
+    def tag_angle(self, kind: Literal["SA", "LA"]) -> float:
+        """Tag angle (deg) from the image axes of the planes of ``kind``."""
+        own = self.sa_tag_angle_deg if kind == "SA" else self.la_tag_angle_deg
+        return self.tag_angle_deg if own is None else own
+
+    def tag_layout(self, kind: Literal["SA", "LA"]) -> str:
+        """``"grid"`` or ``"stripe"`` for the planes of ``kind``."""
+        return self.sa_tags if kind == "SA" else self.la_tags
 
     # ------------------------------------------------------------------ checks
     def _check_numbers(self) -> None:
@@ -162,6 +249,33 @@ class PhantomParameters:
                 "or reduce pixel_spacing"
             )
 
+    def _check_tags(self) -> None:
+        for name, allowed in (("sa_tags", TAG_LAYOUTS), ("la_tags", TAG_LAYOUTS),
+                              ("tag_model", TAG_MODELS)):
+            if getattr(self, name) not in allowed:
+                raise ParameterError(
+                    f"PhantomParameters.{name} must be one of {list(allowed)}, "
+                    f"got {getattr(self, name)!r}"
+                )
+        for name in ("sa_tag_angle_deg", "la_tag_angle_deg"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, float | int) and math.isfinite(value)):
+                raise ParameterError(f"PhantomParameters.{name} must be a finite angle or None")
+        if self.la_angles_deg is None:
+            return
+        a = np.asarray(self.la_angles_deg, float).reshape(-1)
+        if len(a) > 4 or not np.all(np.isfinite(a)):
+            raise ParameterError(
+                f"PhantomParameters.la_angles_deg must be 0 to 4 finite angles (deg), "
+                f"got {self.la_angles_deg!r}"
+            )
+        d = np.abs((a[:, None] - a[None, :] + 90.0) % 180.0 - 90.0)  # planes repeat every 180
+        if np.any(d[np.triu_indices(len(a), 1)] < 1.0):
+            raise ParameterError(
+                f"PhantomParameters.la_angles_deg {self.la_angles_deg!r}: two LA planes less "
+                "than 1 degree apart (mod 180) are the same plane; drop one"
+            )
+
     def _check_geometry(self) -> None:
         if self.wall_thickness >= self.epi_radius:
             raise ParameterError("PhantomParameters.wall_thickness must be below epi_radius")
@@ -183,21 +297,28 @@ class PhantomParameters:
             raise ParameterError("PhantomParameters.heart_center must be a 3-vector, mm LPS")
         if not 0 < self.la_angle_deg < 180:
             raise ParameterError("PhantomParameters.la_angle_deg must be in (0, 180)")
-        z_apex, z_base = -self.apex_semi_axis, self.long_axis_length - self.apex_semi_axis
-        for k in range(self.n_sa):
-            z = z_base - self.sa_base_offset - k * self.sa_spacing
-            if not z_apex + 0.1 < z < z_base - 0.1:
-                raise GeometryError(
-                    f"short-axis slice {k} lies {z_base - z:.3g} mm below the ED base, outside "
-                    f"the heart (long axis {self.long_axis_length} mm): reduce n_sa, sa_spacing "
-                    "or sa_base_offset"
-                )
+        self._check_slices()
         half_fov = 0.5 * self.pixel_spacing * (min(self.image_size) - 1)
-        need = max(self.epi_radius, 0.5 * self.long_axis_length) + 0.3
+        need = max(self.epi_radius, 0.5 * self.long_axis_length) + 0.3 * self.wall_thickness
         if half_fov < need:
             raise GeometryError(
                 f"field of view {2 * half_fov:.3g} mm cannot hold the heart ({2 * need:.3g} mm): "
                 "increase image_size or pixel_spacing"
+            )
+
+    def _check_slices(self) -> None:
+        """SA slices may miss the heart by up to a quarter long axis; one must cut it."""
+        z_apex, z_base = -self.apex_semi_axis, self.long_axis_length - self.apex_semi_axis
+        z = z_base - self.sa_base_offset - self.sa_spacing * np.arange(self.n_sa)
+        reach = 0.25 * self.long_axis_length
+        beyond = np.maximum(z - z_base, z_apex - z)
+        k = int(np.argmax(beyond))
+        if beyond[k] > reach or not np.any(beyond < 0):
+            where = "above the ED base" if z[k] > z_base else "below the ED apex"
+            raise GeometryError(
+                f"short-axis slice {k} lies {beyond[k]:.3g} mm {where}, outside the heart "
+                f"(long axis {self.long_axis_length} mm; at most {reach:.3g} mm beyond it and "
+                "one slice must cut it): reduce n_sa, sa_spacing or sa_base_offset"
             )
 
     def _check_motion(self) -> None:
@@ -263,3 +384,37 @@ class PhantomParameters:
         if unknown:
             raise ParameterError(f"unknown phantom parameters {sorted(unknown)}")
         return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+
+
+PRESETS: dict[str, dict] = {
+    "mouse": {},
+    "human": {
+        # adult LV: epicardial diameter 56 mm, wall 10 mm (4 mm at the apex), 90 mm base to apex
+        "epi_radius": 28.0,
+        "wall_thickness": 10.0,
+        "apex_wall_thickness": 4.0,
+        "long_axis_length": 90.0,
+        "heart_center": (20.0, -15.0, 100.0),
+        "cycle_length": 0.9,
+        "n_frames": 25,
+        "image_size": (160, 160),
+        "pixel_spacing": 1.3,
+        # 10 contiguous 8 mm slices from 6 mm below the base to 12 mm above the apex
+        "n_sa": 10,
+        "sa_spacing": 8.0,
+        "sa_thickness": 8.0,
+        "sa_base_offset": 6.0,
+        "la_thickness": 8.0,
+        "la_angles_deg": (0.0, 60.0, 120.0),  # 4-chamber, 2-chamber, 3-chamber
+        "tag_spacing": 7.0,
+        "tag_model": "spamm",
+        "tag_fading": 1.0,
+        "blood_washout": 0.06,
+        "snr": 15.0,
+        # 0.65 mm in-plane and 1.33 mm through-slice samples: tag / 11, wall / 7.5
+        "supersampling": 2,
+        "slice_samples": 6,
+        "chest_gap": 3.5,
+    },
+}
+"""Named protocols for :meth:`PhantomParameters.preset` (changes from the mouse defaults)."""

@@ -48,22 +48,29 @@ class Phantom:
         t_es = self.params.systole_fraction * self.params.cycle_length
         return int(np.argmin(np.abs(self.motion.frame_times - t_es)))
 
-    def _plane(self, plane_index: int):
+    def _plane(self, plane_index: int, *, grid: bool = False):
         if not isinstance(plane_index, int | np.integer) or not 0 <= plane_index < len(self.tags):
             raise InputError(
                 f"plane_index must be in [0, {len(self.tags)}) (index into study.planes), "
                 f"got {plane_index!r}"
             )
-        return self.study.planes[plane_index].geometry, self.tags[plane_index]
+        tag = self.tags[plane_index]
+        if grid and tag.n_sets != 2:
+            raise InputError(
+                f"plane {self.study.planes[plane_index].name} has stripe tags: tag points "
+                "(crossings of two tag sets) exist only in grid-tagged planes"
+            )
+        return self.study.planes[plane_index].geometry, tag
 
     def tag_intersections(self, plane_index: int, mask: np.ndarray | None = None) -> np.ndarray:
         """True ED pixel positions ``(P, 2)`` as ``(i, j)`` of the dark tag crossings.
 
         Only crossings whose nearest pixel lies in ``mask`` (default: the ED
         myocardium of the plane) are returned: the points a tracker should find.
+        Grid-tagged planes only (:class:`InputError` for stripes).
         """
-        plane, tag = self.study.planes[plane_index], self.tags[plane_index]
-        geo = plane.geometry
+        geo, tag = self._plane(plane_index, grid=True)
+        plane = self.study.planes[plane_index]
         if mask is None:
             mask = plane.labels == self.study.myocardium_label
         a = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.basis * geo.spacing))
@@ -80,9 +87,9 @@ class Phantom:
         return ij[mask[r[:, 1], r[:, 0]]]
 
     def tag_phase(self, plane_index: int, X: np.ndarray) -> np.ndarray:
-        """Unwrapped ED tag phases ``(..., 2)`` (rad) of material points ``X (..., 3)``.
+        """Unwrapped ED tag phases ``(..., K)`` (rad) of material points ``X (..., 3)``.
 
-        The two components belong to the tag directions of plane
+        The ``K`` (2 grid, 1 stripes) components belong to the tag directions of plane
         ``plane_index`` (``tags[plane_index].directions``).
         """
         return self._plane(plane_index)[1].phase(X)
@@ -98,7 +105,8 @@ class Phantom:
         surfaces), and the apparent position is where that curve crosses the
         centre of the same (fixed) imaging plane.  For SA planes this is not
         the material point itself, which moves through the plane; it is what
-        tag tracking can see.
+        tag tracking can see.  Grid-tagged planes only (:class:`InputError`
+        for stripes, whose single phase does not fix an in-plane point).
 
         Parameters
         ----------
@@ -117,7 +125,7 @@ class Phantom:
             Apparent pixel positions; NaN where the ED point or the crossing is
             not in the myocardium.
         """
-        geo, tag = self._plane(plane_index)
+        geo, tag = self._plane(plane_index, grid=True)
         m = self.motion
         ij0 = np.asarray(ij_ed, float).reshape(-1, 2)
         X0 = geo.index_to_physical(ij0)
@@ -152,7 +160,8 @@ class Phantom:
         Parameters
         ----------
         points : ndarray of shape (n, 3), optional
-            ED points, mm; default a 0.3 mm grid filling the ED myocardium.
+            ED points, mm; default a grid of 0.3 ED wall thicknesses (0.3 mm
+            for the mouse) filling the ED myocardium.
 
         Returns
         -------
@@ -161,10 +170,12 @@ class Phantom:
             Ell Erc Erl Ecl), ``det_F (F,n)``, ``contractility (n,)``,
             ``frame_times (F,)``, ``apex``, ``base_center``, ``long_axis``,
             ``rv_insertion`` (3,), ``es_frame``, ``tag_directions (P,2,3)``,
-            ``tag_origins (P,3)``, ``tag_spacing``, ``plane_names (P,)``.
+            ``tag_origins (P,3)``, ``tag_spacing``, ``plane_names (P,)``
+            (``tag_directions[p, 1]`` is NaN in a stripe-tagged plane).
         """
         m = self.motion
-        X = m.sample_myocardium(0.3) if points is None else np.asarray(points, float)
+        spacing = 0.3 * self.params.wall_thickness
+        X = m.sample_myocardium(spacing) if points is None else np.asarray(points, float)
         n_frames = len(m.frame_times)
         grads = [m.deformation_gradient(X, f) for f in range(n_frames)]
         return {
@@ -179,11 +190,16 @@ class Phantom:
             "long_axis": m.long_axis,
             "rv_insertion": self.study.rv_insertion,
             "es_frame": np.array(self.es_frame),
-            "tag_directions": np.stack([t.directions for t in self.tags]),
+            "tag_directions": np.stack([_two_rows(t.directions) for t in self.tags]),
             "tag_origins": np.stack([t.origin for t in self.tags]),
             "tag_spacing": np.array(self.params.tag_spacing),
             "plane_names": np.array([p.name for p in self.study.planes]),
         }
+
+
+def _two_rows(directions: np.ndarray) -> np.ndarray:
+    """Tag directions ``(K, 3)`` padded with NaN rows to ``(2, 3)``."""
+    return np.vstack([directions, np.full((2 - len(directions), 3), np.nan)])
 
 
 def _rv_insertion(motion: LVMotion) -> np.ndarray:
@@ -219,7 +235,7 @@ def simulate(
     p = PhantomParameters() if params is None else params
     motion = LVMotion(p)
     geos = plane_geometries(p, motion)
-    tags = [tag_pattern(p, g) for g, _, _ in geos]
+    tags = [tag_pattern(p, g, kind, motion.long_axis) for g, kind, _ in geos]
     rng = np.random.default_rng(seed)
     bar = None
     if progress is True:
