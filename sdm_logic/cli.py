@@ -31,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     ph.add_argument("--cohort", type=int, metavar="N", help="write N studies + cohort.csv")
     ph.add_argument("--infarct-fraction", type=float, default=None, metavar="F",
                     help="with --cohort: fraction of infarct studies (default 0.5)")
+    _preset_option(ph)
     ph.set_defaults(func=_cmd_phantom)
 
     run = sub.add_parser("run", help="analyse a tagged cine study from files")
@@ -49,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--variants", type=int, default=5, help="phantoms for Table 1 (>= 1)")
     demo.add_argument("--seed", type=int, default=0, help="seed of noise and variants")
     demo.add_argument("--force", action="store_true", help="replace a non-empty --out")
+    _preset_option(demo)
     demo.set_defaults(func=_cmd_demo)
 
     val = sub.add_parser("validate", help="the paper's synthetic validation (Fig. 2)")
@@ -67,6 +69,20 @@ def build_parser() -> argparse.ArgumentParser:
     _solver_options(bat)
     bat.set_defaults(func=_cmd_batch)
     return parser
+
+
+def _preset_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--preset", choices=["mouse", "human"], default=None,
+        help="phantom protocol: mouse (default, 0.1 mm pixels) or human (1.3 mm, 7 mm tags)",
+    )
+
+
+def _preset_parameters(args: argparse.Namespace) -> dict:
+    """``{"params": PhantomParameters}`` of ``--preset``, or ``{}`` for the defaults."""
+    from .phantom import PhantomParameters
+
+    return {} if args.preset is None else {"params": PhantomParameters.preset(args.preset)}
 
 
 def _solver_options(p: argparse.ArgumentParser) -> None:
@@ -167,7 +183,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     bar, progress = _progress_bar("sdm demo")
     try:
         out = run_demo(
-            args.out, variants=args.variants, seed=args.seed, force=args.force, progress=progress
+            args.out, variants=args.variants, seed=args.seed, force=args.force, progress=progress,
+            preset=args.preset or "mouse",
         )
     finally:
         bar.close()
@@ -182,7 +199,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_phantom(args: argparse.Namespace) -> int:
-    """``sdm phantom``: simulate the default phantom and write it to ``--out``."""
+    """``sdm phantom``: simulate the phantom of ``--preset`` and write it to ``--out``."""
     from pathlib import Path
 
     from .phantom import preview_figure, simulate, write_phantom
@@ -191,7 +208,7 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
     if args.cohort is not None or args.infarct_fraction is not None:
         return _phantom_cohort(args)
     with atomic_output_dir(args.out) as tmp:  # refuses a non-empty --out before simulating
-        ph = simulate(seed=args.seed, progress=True)
+        ph = simulate(**_preset_parameters(args), seed=args.seed, progress=True)
         paths = write_phantom(ph, tmp, overwrite=True)
         if args.preview:
             paths["preview"] = preview_figure(ph, tmp / "preview.png")
@@ -210,8 +227,9 @@ def _phantom_cohort(args: argparse.Namespace) -> int:
     if args.preview:
         raise ParameterError("--preview writes one study's figure; omit it with --cohort")
     fraction = 0.5 if args.infarct_fraction is None else args.infarct_fraction
+    base = _preset_parameters(args).get("params")
     table = write_cohort(args.out, args.cohort, infarct_fraction=fraction, seed=args.seed,
-                         progress=True)
+                         base=base, progress=True)
     print(f"cohort: {table}")
     return 0
 

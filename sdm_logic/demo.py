@@ -1,9 +1,10 @@
 """``sdm demo``: the whole system on the built-in phantom, scored against its ground truth.
 
-Simulates the default mouse phantom and ``variants - 1`` further phantoms
-(physiological spread of motion, orientation, tag angle and SNR, drawn from a
-seeded generator), tracks the tags automatically, builds the meshless model
-and deforms it with all three methods sharing one factorization.  Writes the
+Simulates the phantom of a preset (default the mouse) and ``variants - 1``
+further phantoms of that preset (physiological spread of motion,
+orientation, tag angle and SNR, drawn from a seeded generator), tracks the
+tags automatically, builds the meshless model and deforms it with all three
+methods sharing one factorization.  Writes the
 full outputs of the default phantom with SDM-L1+L2 and the paper's Table 1 on
 the phantoms: ``comparison.csv`` / ``comparison.png``.
 """
@@ -34,14 +35,16 @@ COMPARISON_COLUMNS = (
 )
 
 
-def variant_parameters(k: int, *, seed: int = 0) -> PhantomParameters:
-    """Phantom parameters of variant ``k`` (0 = the default phantom).
+def variant_parameters(
+    k: int, *, seed: int = 0, base: PhantomParameters | None = None
+) -> PhantomParameters:
+    """Phantom parameters of variant ``k`` (0 = ``base``, default the mouse phantom).
 
     Ranges (uniform): endocardial shortening 0.30-0.40, longitudinal
     shortening 0.09-0.13, apex rotation 8-12 deg, base rotation -6..-4 deg, SNR
     12-18, tag angle 0-20 deg, long axis tilted up to 10 deg.
     """
-    base = PhantomParameters()
+    base = PhantomParameters() if base is None else base
     if k == 0:
         return base
     rng = np.random.default_rng([seed, k])
@@ -100,15 +103,19 @@ def score(phantom: Phantom, result: AnalysisResult, truth: StrainCurves) -> dict
     return out
 
 
-def _run_variant(k: int, seed: int, params: SDMParameters) -> tuple[Phantom, dict, dict]:
-    phantom = simulate(variant_parameters(k, seed=seed), seed=seed + k)
+def _run_variant(
+    k: int, seed: int, params: SDMParameters, base: PhantomParameters
+) -> tuple[Phantom, dict, dict]:
+    phantom = simulate(variant_parameters(k, seed=seed, base=base), seed=seed + k)
     results = compare_methods(phantom.study, params)
     truth = truth_curves(phantom, results["l1l2"])
     scores = {m: score(phantom, r, truth) for m, r in results.items()}
     return phantom, results, {"scores": scores, "truth": truth}
 
 
-def _variant_scores(args: tuple[int, int, SDMParameters]) -> dict[str, dict[str, float]]:
+def _variant_scores(
+    args: tuple[int, int, SDMParameters, PhantomParameters],
+) -> dict[str, dict[str, float]]:
     # one BLAS thread per process: the variants already occupy every core
     with threadpool_limits(1):
         return _run_variant(*args)[2]["scores"]
@@ -158,8 +165,12 @@ def run_demo(
     force: bool = False,
     workers: int = 2,
     progress: Progress | None = None,
+    preset: str = "mouse",
 ) -> dict[str, Any]:
     """Run the demo and write its folder atomically.
+
+    ``preset`` names the phantom protocol of every study
+    (:meth:`PhantomParameters.preset`: ``"mouse"`` or ``"human"``).
 
     Returns
     -------
@@ -168,12 +179,13 @@ def run_demo(
         and ``rows`` (per variant and method).
     """
     params = params or SDMParameters()
-    others = [(k, seed, params) for k in range(1, variants)]
+    base = PhantomParameters.preset(preset)
+    others = [(k, seed, params, base) for k in range(1, variants)]
     with atomic_output_dir(out, force=force) as tmp:
         with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
             futures = pool.map(_variant_scores, others) if others else iter(())
             with threadpool_limits(1 if others else None):
-                phantom, results, extra = _run_variant(0, seed, params)
+                phantom, results, extra = _run_variant(0, seed, params, base)
             if progress is not None:
                 progress(0.5, "default phantom analysed; waiting for the variants")
             all_scores = [extra["scores"], *futures]

@@ -127,6 +127,8 @@ def preview_figure(
     # window on the myocardium (the bright blood pool saturates) and crop to the heart
     myo = [pl.images[np.ix_(frames)][:, pl.labels == study.myocardium_label] for pl in (sa, la)]
     vmax = float(np.percentile(np.concatenate([v.ravel() for v in myo]), 99.5))
+    fov = sa.geometry.spacing[0] * min(sa.images.shape[1:])
+    bar_mm = 10.0 ** np.floor(np.log10(fov / 10))  # 1 mm for the mouse, 10 mm for the human
     fig, axes = plt.subplots(2, 3, figsize=(9.6, 6.6), constrained_layout=True)
     for row, plane in enumerate((sa, la)):
         jj, ii = np.nonzero(plane.labels > 0)
@@ -149,12 +151,12 @@ def preview_figure(
             ax.set_title(
                 f"{plane.name} {title} ({1000 * study.frame_times[f]:.0f} ms)", fontsize=10
             )
-            bar = 1.0 / plane.geometry.spacing[0]  # 1 mm scale bar
+            bar = bar_mm / plane.geometry.spacing[0]
             ax.plot([2, 2 + bar], [2 * half - 2] * 2, color="w", lw=2)
             ax.set_xticks([])
             ax.set_yticks([])
     fig.suptitle(
-        "SDM digital phantom: tagged mouse LV (orange: ED myocardium label; bar: 1 mm)",
+        f"SDM digital phantom: tagged LV (orange: ED myocardium label; bar: {bar_mm:g} mm)",
         fontsize=11,
     )
     path = Path(path)
