@@ -363,3 +363,232 @@ def test_bad_frame_and_plane_index(small):
         small.motion.forward(np.zeros((1, 3)), SMALL.n_frames)
     with pytest.raises(InputError, match="plane_index"):
         small.tag_phase(99, np.zeros((1, 3)))
+
+
+# ------------------------------------------------- tag options and protocols
+def _fast(**changes) -> PhantomParameters:
+    """A clean (noise- and blur-free), point-sampled, short phantom for the tag checks."""
+    base = dict(image_size=(96, 96), n_frames=3, supersampling=1, slice_samples=1, n_sa=3,
+                snr=1e9, psf_sigma=0.0)
+    return PhantomParameters(**{**base, **changes})
+
+
+def _spectrum_peak(img: np.ndarray, angle_deg: float, period_px: float) -> tuple[float, float]:
+    """Angle (deg mod 180) and power of the strongest spectral peak near a wave vector.
+
+    The peak of ``|sum w img exp(-2 pi i k.x)|`` (Hann window ``w``, ``x = (i, j)``)
+    is searched on a fine polar grid within 10 degrees and 10 % of frequency around
+    ``(cos a, sin a) / period_px``, then refined by Nelder-Mead.
+    """
+    from scipy.optimize import minimize
+
+    rows, cols = img.shape
+    w = np.outer(np.hanning(rows), np.hanning(cols))
+    a = (img - np.average(img, weights=w)) * w
+    jj, ii = np.mgrid[0:rows, 0:cols]
+
+    def power(k):
+        return abs(np.sum(a * np.exp(-2j * np.pi * (k[0] * ii + k[1] * jj)))) ** 2
+
+    grid = [(np.deg2rad(angle_deg + da), (1 + df) / period_px)
+            for da in np.linspace(-10, 10, 41) for df in np.linspace(-0.1, 0.1, 11)]
+    ks = [r * np.array([np.cos(t), np.sin(t)]) for t, r in grid]
+    k0 = max(ks, key=power)
+    k = minimize(lambda k: -power(k), k0, method="Nelder-Mead",
+                 options={"xatol": 1e-7, "fatol": 1e-9}).x
+    return float(np.rad2deg(np.arctan2(k[1], k[0])) % 180), power(k)
+
+
+def _angle_error(a: float, b: float) -> float:
+    return abs((a - b + 90) % 180 - 90)
+
+
+def test_explicit_default_tag_options_reproduce_the_default_images():
+    p = replace(SMALL, n_sa=1, n_frames=3, tag_angle_deg=13.0)
+    explicit = replace(p, la_angles_deg=(0.0, p.la_angle_deg), sa_tag_angle_deg=13.0,
+                       la_tag_angle_deg=13.0, sa_tags="grid", la_tags="grid")
+    a, b = simulate(p, seed=1), simulate(explicit, seed=1)
+    for pa, pb in zip(a.study.planes, b.study.planes, strict=True):
+        assert np.array_equal(pa.images, pb.images) and np.array_equal(pa.labels, pb.labels)
+
+
+@pytest.mark.parametrize("model", ["raised_cosine", "spamm"])
+def test_per_plane_tag_angles_measured_from_the_ed_spectrum(model):
+    p = _fast(n_sa=1, la_angles_deg=(0.0,), sa_tag_angle_deg=20.0, la_tag_angle_deg=-33.0,
+              tag_model=model)
+    ph = simulate(p, seed=0)
+    period = p.tag_spacing / p.pixel_spacing
+    for plane, want in zip(ph.study.planes, (20.0, -33.0), strict=True):
+        img = plane.images[0]
+        for a in (want, want + 90):
+            got, _ = _spectrum_peak(img, a, period)
+            assert _angle_error(got, a) < 1.0, (plane.name, a, got)
+
+
+def test_stripe_planes_have_one_tag_direction():
+    p = _fast(n_sa=1, la_angles_deg=(30.0, 100.0), sa_tags="stripe", la_tags="stripe",
+              sa_tag_angle_deg=25.0, la_tag_angle_deg=10.0, tag_model="spamm")
+    ph = simulate(p, seed=0)
+    period = p.tag_spacing / p.pixel_spacing
+    assert [t.n_sets for t in ph.tags] == [1, 1, 1]
+    for plane, tag in zip(ph.study.planes, ph.tags, strict=True):
+        if plane.kind == "LA":  # wave vector = the long axis: image j runs base -> apex
+            assert np.allclose(np.abs(tag.directions[0] @ ph.motion.long_axis), 1)
+        want = 25.0 if plane.kind == "SA" else 90.0
+        got, strong = _spectrum_peak(plane.images[0], want, period)
+        _, across = _spectrum_peak(plane.images[0], want + 90, period)
+        assert _angle_error(got, want) < 1.0 and across < 1e-2 * strong, (plane.name, got)
+    with pytest.raises(InputError, match="stripe"):
+        ph.tag_intersections(0)
+    assert np.all(np.isnan(ph.ground_truth(ph.motion.apex[None])["tag_directions"][:, 1]))
+
+
+def test_spamm_intensities_follow_the_formula():
+    p = _fast(n_sa=3, la_angles_deg=(40.0,), sa_tag_angle_deg=25.0, la_tags="stripe",
+              tag_model="spamm", n_frames=8)
+    ph, m = simulate(p, seed=0), LVMotion(p)
+    s, c = p.tag_spacing, np.asarray(p.heart_center)
+    t = ph.study.frame_times
+
+    def h(plane, X):  # independent of TagPattern: distance along the requested tag normals
+        i, j = plane.geometry.basis.T
+        a = np.deg2rad(25.0)
+        normals = ([np.cos(a) * i + np.sin(a) * j, -np.sin(a) * i + np.cos(a) * j]
+                   if plane.kind == "SA" else [m.long_axis])
+        return np.prod([np.cos(np.pi * ((X - c) @ n) / s - np.pi / 2) for n in normals], axis=0)
+
+    for plane in (ph.study.planes[1], ph.study.planes[3]):
+        jj, ii = np.mgrid[0:96, 0:96]
+        x = plane.geometry.index_to_physical(np.stack([ii, jj], -1).reshape(-1, 2).astype(float))
+        env = _envelope_distance(m, x)
+        chest = env > p.chest_gap + 0.5
+        below_base = m.to_local(x)[:, 2] < m.z_base - 0.25 * p.long_axis_length  # at every frame
+        blood = binary_erosion(plane.labels == 3, iterations=3).ravel() & below_base
+        for f in (0, 1, ph.es_frame, p.n_frames - 1):
+            img = plane.images[f].ravel().astype(float)
+            fade = np.exp(-t[f] / p.tag_fading)
+            fb = fade * np.exp(-t[f] / p.blood_washout)
+            X = m.inverse(x, f)
+            myo = np.isfinite(X[:, 0]) & m.inside_myocardium(np.nan_to_num(X))
+            cav = blood & ~np.isfinite(X[:, 0])
+            assert chest.sum() > 500 and myo.sum() > 300 and cav.sum() > 30
+            for sel, rho, g, ff in ((chest, p.chest_signal, h(plane, x), fade),
+                                    (myo, 1.0, h(plane, np.nan_to_num(X)), fade),
+                                    (cav, p.blood_signal, h(plane, x), fb)):
+                want = rho * np.abs(ff * g[sel] + 1 - ff)
+                assert np.allclose(img[sel], want, rtol=1e-5, atol=1e-6), (plane.name, f)
+    assert img[chest].min() < 0.05 * p.chest_signal  # magnitude: dark lines reach zero
+
+
+def test_la_planes_at_any_angle_about_the_long_axis():
+    views = (0.0, 30.0, 95.0, 150.0)
+    p = _fast(la_angles_deg=views, n_frames=2)
+    m = LVMotion(p)
+    from sdm_logic.phantom.imaging import plane_geometries
+
+    geos = [g for g, kind, _ in plane_geometries(p, m) if kind == "LA"]
+    default = [g for g, kind, _ in plane_geometries(replace(p, la_angles_deg=None), m)
+               if kind == "LA"]
+    assert len(geos) == 4 and np.array_equal(geos[0].direction, default[0].direction)
+    i0 = geos[0].basis[:, 0]
+    for g, v in zip(geos, views, strict=True):
+        assert abs(g.normal @ m.long_axis) < 1e-12 and abs(g.distance(m.apex)) < 1e-9
+        i = g.basis[:, 0]
+        got = np.rad2deg(np.arctan2(np.cross(i0, i) @ m.long_axis, i0 @ i))
+        assert np.isclose(got, v, atol=1e-9)
+    ph = simulate(_fast(la_angles_deg=(), n_frames=2, n_sa=1))
+    assert [pl.name for pl in ph.study.planes] == ["SA0"]
+    with pytest.raises(ParameterError, match="same plane"):
+        _fast(la_angles_deg=(10.0, 190.0))
+    with pytest.raises(ParameterError, match="0 to 4"):
+        _fast(la_angles_deg=(0.0, 20.0, 40.0, 60.0, 80.0))
+
+
+def test_sa_stack_may_overhang_the_heart():
+    p = _fast(n_sa=10, sa_base_offset=-0.6, sa_spacing=0.8, n_frames=2, la_angles_deg=())
+    z = np.array([(pl.geometry.origin - LVMotion(p).apex) @ LVMotion(p).long_axis
+                  for pl in simulate(p).study.planes])
+    ph = simulate(p)
+    myo = [int((pl.labels == 2).sum()) for pl in ph.study.planes]
+    assert z[0] > p.long_axis_length and z[-1] < 0  # above the base and below the apex
+    assert myo[0] == 0 and myo[-1] == 0 and min(myo[1:-1]) > 0
+    PhantomParameters(n_sa=14, sa_spacing=0.4, sa_base_offset=0.2)
+    with pytest.raises(GeometryError, match="outside the heart"):  # no slice cuts the heart
+        PhantomParameters(n_sa=1, sa_base_offset=6.5)
+    with pytest.raises(GeometryError, match="above the ED base"):
+        PhantomParameters(n_sa=3, sa_base_offset=-2.0)
+
+
+def test_human_preset_is_adult_sized_and_clinical():
+    p = PhantomParameters.preset("human")
+    assert PhantomParameters.preset("mouse") == PhantomParameters()
+    m = LVMotion(p)
+    epi = m.epi_surface.points - m.origin
+    r_epi = np.linalg.norm(epi - np.outer(epi @ m.long_axis, m.long_axis), axis=1).max()
+    assert 26 <= r_epi <= 30 and 9 <= p.wall_thickness <= 11
+    assert 85 <= np.linalg.norm(m.base_center - m.apex) <= 95
+    assert 1.2 <= p.pixel_spacing <= 1.5 and 6 <= p.tag_spacing <= 8
+    assert 6 <= p.sa_thickness <= 10 and 8 <= p.n_sa <= 14 and p.tag_model == "spamm"
+    assert 20 <= p.n_frames <= 30 and 0.8 <= p.cycle_length <= 1.0
+    assert 0.8 <= p.tag_fading <= 1.2 and 10 <= p.snr <= 20 and 160 <= p.image_size[0] <= 192
+    from sdm_logic.phantom.imaging import ed_labels, plane_geometries
+
+    planes = plane_geometries(p, m)
+    la = [g.normal for g, kind, _ in planes if kind == "LA"]
+    assert len(la) == 3 and np.allclose(np.rad2deg(np.arccos(abs(la[0] @ la[1]))), 60)
+    labels = [ed_labels(m, g, p.image_size) for g, _, _ in planes]
+    assert all((lab == 2).sum() > 100 for lab in labels)  # every slice cuts the LV
+    for lab in labels:  # the heart and its chest-wall margin lie inside the field of view
+        jj, ii = np.nonzero(lab > 0)
+        margin = p.chest_gap / p.pixel_spacing + 10
+        assert min(jj.min(), ii.min()) > margin and max(jj.max(), ii.max()) < 159 - margin
+    z = [(g.origin - m.apex) @ m.long_axis for g, kind, _ in planes if kind == "SA"]
+    assert z[0] > 0.85 * p.long_axis_length and z[-1] < 0.2 * p.long_axis_length  # apex to base
+    X = m.sample_myocardium(3.0)
+    es = int(round(p.systole_fraction * p.n_frames))
+    d = np.linalg.norm(m.displacement(X, es), axis=1)
+    assert 5 <= np.median(d) <= 10  # clinical ES displacement, mm
+    E = m.strain(X[_midwall(m, X, 0.35, 0.65)], es).mean(0)
+    assert 0.3 <= E[0] <= 0.5 and -0.2 <= E[1] <= -0.15 and -0.16 <= E[2] <= -0.1, E
+
+
+def test_scaled_phantom_is_the_same_study_at_another_scale():
+    p = replace(SMALL, n_sa=2, n_frames=4, la_tags="stripe", tag_model="spamm")
+    q = p.scaled(length=10.0, time=8.0)
+    assert q.pixel_spacing == 1.0 and q.tag_spacing == 7.0 and q.cycle_length == 0.96
+    assert q.heart_center == (20.0, -15.0, 100.0) and q.chest_gap == 3.5
+    a, b = simulate(p, seed=5), simulate(q, seed=5)
+    assert np.allclose(b.study.frame_times, 8 * a.study.frame_times, rtol=1e-12)
+    X = a.motion.sample_myocardium(0.3)
+    for f in range(p.n_frames):
+        assert np.allclose(b.motion.displacement(10 * X, f), 10 * a.motion.displacement(X, f),
+                           rtol=0, atol=1e-9)
+        assert np.allclose(b.motion.strain(10 * X, f), a.motion.strain(X, f), atol=1e-10)
+    for pa, pb in zip(a.study.planes, b.study.planes, strict=True):
+        assert np.allclose(pb.geometry.origin, 10 * pa.geometry.origin, atol=1e-9)
+        assert np.allclose(pa.images, pb.images, rtol=0, atol=1e-5)
+        # labels agree except where a pixel centre lies on a wall surface (to rounding)
+        ij = np.argwhere(pa.labels != pb.labels)[:, ::-1].astype(float)
+        w, _, _ = a.motion.wall_coordinates(pa.geometry.index_to_physical(ij))
+        assert len(ij) <= 2 and np.all(np.minimum(abs(w), abs(w - 1)) < 1e-9)
+    with pytest.raises(ParameterError, match="positive"):
+        p.scaled(length=0.0)
+
+
+def test_preset_flag_of_the_cli(tmp_path, monkeypatch):
+    import sdm_logic.phantom as phantom_pkg
+
+    seen = []
+    real = phantom_pkg.simulate
+
+    def fake(params=None, *, seed, progress):
+        seen.append(params)
+        return real(replace(params, n_sa=1, n_frames=2, la_angles_deg=()), seed=seed)
+
+    monkeypatch.setattr(phantom_pkg, "simulate", fake)
+    assert cli.main(["phantom", "--preset", "human", "--out", str(tmp_path / "h")]) == 0
+    assert seen == [PhantomParameters.preset("human")]
+    info = json.loads((tmp_path / "h" / "phantom.json").read_text())
+    assert info["parameters"]["pixel_spacing"] == 1.3
+    with pytest.raises(ParameterError, match="unknown phantom preset"):
+        PhantomParameters.preset("rat")
