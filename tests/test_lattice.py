@@ -194,3 +194,40 @@ def test_lattice_describe_reports_lps_normals_of_an_oblique_plane():
     d = TagLattice(k, np.array([100.0])).describe(geo.spacing, geo.basis)
     np.testing.assert_allclose(d["normal_lps"][0], q[:, 0], atol=1e-5)
     assert d["spacing_mm"] == [0.7] and d["pattern"] == "stripe"
+
+
+# ------------------------------------------------------------------ phantom sweep
+def _phantom_plane(**changes):
+    from sdm_logic.phantom import PhantomParameters, simulate
+
+    p = PhantomParameters(n_frames=2, n_sa=1, sa_base_offset=2.5, la_angles_deg=(),
+                          image_size=(80, 80), supersampling=2, slice_samples=3, **changes)
+    plane = simulate(p, seed=int(1000 * changes.get("tag_angle_deg", 0.0)) % 2**31).study.planes[0]
+    return plane.images[0], plane.labels == 2
+
+
+@pytest.mark.parametrize("spacing_px", [4.0, 6.0, 8.0, 10.0, 12.0])
+def test_phantom_grid_sweep(spacing_px):
+    """Magnitude SPAMM phantom, every 7.5 degrees: within 1 degree and 2 % on every case."""
+    worst = (0.0, 0.0)
+    for angle in np.arange(0.0, 180.0, 7.5):
+        img, mask = _phantom_plane(tag_model="spamm", tag_angle_deg=float(angle),
+                                   tag_spacing=0.1 * spacing_px, snr=8.0)
+        lat = detect_lattice(img, mask)
+        assert lat.pattern == "grid", angle
+        da, ds = _line_errors(lat.wavevectors, [spacing_px] * 2, (angle, angle + 90))
+        worst = (max(worst[0], da.max()), max(worst[1], ds.max()))
+    assert worst[0] < 1.0 and worst[1] < 0.02, worst
+
+
+def test_phantom_stripes_and_untagged():
+    img, mask = _phantom_plane(tag_model="spamm", sa_tags="stripe", tag_angle_deg=30.0)
+    lat = detect_lattice(img, mask)
+    assert lat.pattern == "stripe"
+    da, ds = _line_errors(lat.wavevectors, [7.0], (30.0,))
+    assert da.max() < 1.0 and ds.max() < 0.02
+    img, mask = _phantom_plane(tag_spacing=0.7, snr=15.0)
+    rng = np.random.default_rng(5)
+    smooth = np.abs(np.where(mask, 1.0, 0.3) + rng.normal(0, 1 / 15, img.shape))
+    with pytest.raises(TrackingError, match="untagged"):
+        detect_lattice(smooth, mask)

@@ -424,3 +424,32 @@ def test_phantom_dense_tracks(phantom):
     ours = _transmural_slope(ed[use], tracks.pixels[es, dense][use], centre)
     true = _transmural_slope(ed[use], truth[es, use], centre)
     assert abs(ours - true) < 0.05, (ours, true)
+
+
+def test_phantom_stripe_plane_is_tracked_along_its_normal():
+    """LA stripes (tag planes normal to the long axis): one observed direction per point."""
+    phantom_mod = pytest.importorskip("sdm_logic.phantom")
+    params = phantom_mod.PhantomParameters(
+        n_sa=1, sa_base_offset=2.1, supersampling=2, slice_samples=3, la_tags="stripe",
+        tag_model="spamm", la_angles_deg=(0.0,), n_frames=12,
+    )
+    ph = phantom_mod.simulate(params, seed=1)
+    n = [p.kind for p in ph.study.planes].index("LA")
+    plane = ph.study.planes[n]
+    mask = plane.labels == ph.study.myocardium_label
+    tracks = track_plane(plane.images, mask, plane.geometry, dense_spacing=0.3, plane_index=n)
+    assert np.all(tracks.kind != INTERSECTION)
+    np.testing.assert_allclose(tracks.basis[:, :, 1], 0.0)
+    long_axis = ph.motion.rotation[:, 2]
+    assert np.all(np.abs(tracks.basis[:, :, 0] @ long_axis) > 0.97)  # normal ~ long axis
+    # phase invariance: the material at a tracked position carries the point's ED tag phase
+    phase_ed = ph.tag_phase(n, tracks.ed_positions)[:, 0]
+    err = np.full((11, tracks.n_points), np.nan)
+    for f in range(1, 12):
+        X = ph.motion.inverse(tracks.positions[f], f)
+        ok = np.all(np.isfinite(X), axis=1)
+        err[f - 1, ok] = np.abs(wrap(ph.tag_phase(n, X[ok])[:, 0] - phase_ed[ok]))
+    err *= params.tag_spacing / (2 * np.pi) / params.pixel_spacing  # pixels along the normal
+    ok = tracks.valid[1:] & np.isfinite(err)
+    assert ok.mean() > 0.8
+    assert np.median(err[ok]) < 0.4 and np.percentile(err[ok], 90) < 1.0
