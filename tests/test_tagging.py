@@ -192,9 +192,14 @@ def test_dense_tracks_follow_the_known_motion(annulus, annulus_tracks, annulus_d
     geo = _geometry(True)
     tracks = annulus_dense
     dense = tracks.kind == DENSE
-    # the tag points are unchanged by the option
-    np.testing.assert_allclose(tracks.pixels[:, ~dense], tags.pixels)
-    np.testing.assert_array_equal(tracks.valid[:, ~dense], tags.valid)
+    # the same tag points at ED; with dense tracks they are placed on the local tag-model fits
+    # too (unbiased at the wall boundary): no less accurate than on the Gabor phase alone
+    np.testing.assert_allclose(tracks.pixels[0, ~dense], tags.pixels[0])
+    true_tags = np.stack([annulus["forward"](tags.pixels[0], f) for f in range(tags.n_frames)])
+    e_gabor = np.hypot(*(tags.pixels - true_tags).transpose(2, 0, 1))[1:][tags.valid[1:]]
+    e_fit = np.hypot(*(tracks.pixels[:, ~dense] - true_tags).transpose(2, 0, 1))[1:]
+    assert np.median(e_fit[tracks.valid[1:, ~dense]]) <= np.median(e_gabor)
+    assert tracks.valid[:, ~dense].mean() >= tags.valid.mean() - 0.02
     ed = tracks.pixels[0, dense]
     np.testing.assert_array_equal(ed % 2, 0)  # on the 2-pixel image grid
     assert np.all(annulus["mask"][ed[:, 1].astype(int), ed[:, 0].astype(int)])
@@ -427,11 +432,15 @@ def test_phantom_dense_tracks(phantom):
 
 
 def test_phantom_stripe_plane_is_tracked_along_its_normal():
-    """LA stripes (tag planes normal to the long axis): one observed direction per point."""
+    """LA stripes (tag planes normal to the long axis): one observed direction per point.
+
+    Magnitude SPAMM with the myocardial T1 of a mouse at 7 T (tags stay above half their
+    ED depth; strong fading changes the SPAMM spectrum, see the README's limitations).
+    """
     phantom_mod = pytest.importorskip("sdm_logic.phantom")
     params = phantom_mod.PhantomParameters(
         n_sa=1, sa_base_offset=2.1, supersampling=2, slice_samples=3, la_tags="stripe",
-        tag_model="spamm", la_angles_deg=(0.0,), n_frames=12,
+        tag_model="spamm", tag_fading=1.5, la_angles_deg=(0.0,), n_frames=12,
     )
     ph = phantom_mod.simulate(params, seed=1)
     n = [p.kind for p in ph.study.planes].index("LA")

@@ -225,9 +225,11 @@ class _PlaneTracker:
         self.nbr_s = np.concatenate(
             [self.nbr_c, tree.query(dense[sel], k=n_nbr)[1].reshape(len(sel), n_nbr)]
         )
-        # local tag-model fits need a grid and >= 3 grid points (a deformation gradient)
+        # local tag-model fits (of every control point: the Gabor phase of the tag points is
+        # biased at the wall boundary too) need a grid and >= 3 grid points
         self.refiner = DenseRefiner(opt.dense_sigma * self.spacing, k, self.frames[0],
-                                    cm.astype(float), dense[sel], tol=_CONVERGED) \
+                                    cm.astype(float), np.concatenate([ctrl, dense[sel]]),
+                                    tol=_CONVERGED) \
             if len(sel) >= 3 and len(k) == 2 else None
         n_frames, n_ctrl = self.frames.shape[0], self.n_tag + len(sel)
         self.xd = np.empty((n_frames, len(dense), 2))
@@ -261,8 +263,11 @@ class _PlaneTracker:
         x, res, amp, dev = _control_step(field, self.tgt_c, prior, self.xc[t - 1, :n_tag], k, sp)
         x_s, res_s = xd[t, sel], np.full(len(sel), np.inf)
         if self.refiner is not None:
-            x_s, res_s = self.refiner.step(self.frames[t], _certainty(xd[t], cm.shape, _REACH),
-                                           x_s)
+            xr, rr = self.refiner.step(self.frames[t], _certainty(xd[t], cm.shape, _REACH),
+                                       np.concatenate([x, x_s]))
+            placed = np.isfinite(rr[:n_tag])  # else the tag point keeps its Gabor position
+            x[placed], res[placed] = xr[:n_tag][placed], rr[:n_tag][placed]
+            x_s, res_s = xr[n_tag:], rr[n_tag:]
         elif len(k) == 1 and len(sel):  # stripes: the dense field's own phase match
             res_s = np.abs(wrap(self.tgt_d[sel] - field.sample(x_s)[0])).max(axis=1)
         amp_s = field.sample(x_s)[2]
