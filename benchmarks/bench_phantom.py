@@ -1,7 +1,7 @@
-"""Speed of the default digital phantom (issue 4: generation under 20 s on 2 cores).
+"""Speed of the digital phantom (mouse: under 20 s on 2 cores; human preset: under 30 s).
 
-Run: ``python benchmarks/bench_phantom.py [--runs N]``.  Prints the median wall and
-CPU time of :func:`sdm_logic.phantom.simulate` with default parameters and of
+Run: ``python benchmarks/bench_phantom.py [--runs N] [--preset mouse|human]``.  Prints
+the median wall and CPU time of :func:`sdm_logic.phantom.simulate` for the preset and of
 :func:`sdm_logic.phantom.write_phantom`, plus where the time goes.
 """
 
@@ -26,11 +26,14 @@ def _timed(fn):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--preset", choices=["mouse", "human"], default="mouse")
     args = parser.parse_args()
-    p = PhantomParameters()
-    n_img = (p.n_sa + 2) * p.n_frames
+    p = PhantomParameters.preset(args.preset)
+    n_la = len(p.la_view_angles)
+    n_img = (p.n_sa + n_la) * p.n_frames
+    target = 20 if args.preset == "mouse" else 30
     print(
-        f"default phantom: {p.n_sa} SA + 2 LA planes x {p.n_frames} frames, "
+        f"{args.preset} phantom: {p.n_sa} SA + {n_la} LA planes x {p.n_frames} frames, "
         f"{p.image_size[0]}x{p.image_size[1]} px, {p.supersampling}^2 x {p.slice_samples} "
         f"samples/pixel ({n_img} images)"
     )
@@ -45,11 +48,11 @@ def main() -> None:
     sim, wr = np.array(sim), np.array(wr)
     print(
         f"simulate median: {np.median(sim[:, 0]):.2f} s wall, {np.median(sim[:, 1]):.2f} s CPU "
-        f"(target < 20 s)"
+        f"(target < {target} s)"
     )
     print(f"write_phantom median: {np.median(wr[:, 0]):.2f} s wall")
     m = LVMotion(p)
-    X = m.sample_myocardium(0.1)
+    X = m.sample_myocardium(0.1 * p.wall_thickness)
     x = m.forward(X, 8)
     _, w, _ = _timed(lambda: m.inverse(x, 8))
     print(f"inverse map: {X.shape[0] / w / 1e6:.2f} M points/s ({X.shape[0]} points)")
