@@ -411,7 +411,8 @@ PRESETS: dict[str, dict] = {
         "tag_fading": 1.0,
         "blood_washout": 0.06,
         "snr": 15.0,
-        # 0.65 mm in-plane and 1.33 mm through-slice samples: tag / 11, wall / 7.5
+        # 0.65 mm in-plane and 1.33 mm through-slice samples (tag / 11, wall / 7.5): noise-free
+        # images within 0.013 (99th percentile, 0.2 noise sigma) of 4 x 4 x 16 samples
         "supersampling": 2,
         "slice_samples": 6,
         "chest_gap": 3.5,
