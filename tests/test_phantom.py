@@ -373,8 +373,10 @@ def _fast(**changes) -> PhantomParameters:
     return PhantomParameters(**{**base, **changes})
 
 
-def _spectrum_peak(img: np.ndarray, angle_deg: float, period_px: float) -> tuple[float, float]:
-    """Angle (deg mod 180) and power of the strongest spectral peak near a wave vector.
+def _spectrum_peak(
+    img: np.ndarray, angle_deg: float, period_px: float
+) -> tuple[float, float, float]:
+    """Angle (deg mod 180), period (px) and power of the strongest spectral peak near a wave vector.
 
     The peak of ``|sum w img exp(-2 pi i k.x)|`` (Hann window ``w``, ``x = (i, j)``)
     is searched on a fine polar grid within 10 degrees and 10 % of frequency around
@@ -396,7 +398,7 @@ def _spectrum_peak(img: np.ndarray, angle_deg: float, period_px: float) -> tuple
     k0 = max(ks, key=power)
     k = minimize(lambda k: -power(k), k0, method="Nelder-Mead",
                  options={"xatol": 1e-7, "fatol": 1e-9}).x
-    return float(np.rad2deg(np.arctan2(k[1], k[0])) % 180), power(k)
+    return float(np.rad2deg(np.arctan2(k[1], k[0])) % 180), 1 / np.hypot(*k), power(k)
 
 
 def _angle_error(a: float, b: float) -> float:
@@ -421,8 +423,25 @@ def test_per_plane_tag_angles_measured_from_the_ed_spectrum(model):
     for plane, want in zip(ph.study.planes, (20.0, -33.0), strict=True):
         img = plane.images[0]
         for a in (want, want + 90):
-            got, _ = _spectrum_peak(img, a, period)
+            got, got_period, _ = _spectrum_peak(img, a, period)
             assert _angle_error(got, a) < 1.0, (plane.name, a, got)
+            assert abs(got_period / period - 1) < 0.01, (plane.name, a, got_period)
+
+
+def test_unequal_grid_spacings_measured_from_the_ed_spectrum():
+    p = _fast(n_sa=1, la_angles_deg=(0.0,), tag_angle_deg=35.0, second_tag_spacing=1.1,
+              tag_model="spamm")
+    ph = simulate(p, seed=0)
+    img = ph.study.planes[0].images[0]
+    for a, period in ((35.0, 7.0), (125.0, 11.0)):
+        got, got_period, _ = _spectrum_peak(img, a, period)
+        assert _angle_error(got, a) < 1.0 and abs(got_period / period - 1) < 0.01, (a, got_period)
+    ij = ph.tag_intersections(0, mask=np.ones((96, 96), bool))
+    phase = ph.tag_phase(0, ph.study.planes[0].geometry.index_to_physical(ij)) / (2 * np.pi)
+    assert len(ij) > 50 and np.allclose(phase, np.round(phase), atol=1e-9)
+    assert np.allclose(ph.ground_truth(ph.motion.apex[None])["tag_spacings"], [0.7, 1.1])
+    with pytest.raises(ParameterError, match="second_tag_spacing"):
+        _fast(second_tag_spacing=0.1)
 
 
 def test_stripe_planes_have_one_tag_direction():
@@ -435,8 +454,8 @@ def test_stripe_planes_have_one_tag_direction():
         if plane.kind == "LA":  # wave vector = the long axis: image j runs base -> apex
             assert np.allclose(np.abs(tag.directions[0] @ ph.motion.long_axis), 1)
         want = 25.0 if plane.kind == "SA" else 90.0
-        got, strong = _spectrum_peak(plane.images[0], want, period)
-        _, across = _spectrum_peak(plane.images[0], want + 90, period)
+        got, _, strong = _spectrum_peak(plane.images[0], want, period)
+        _, _, across = _spectrum_peak(plane.images[0], want + 90, period)
         assert _angle_error(got, want) < 1.0 and across < 1e-2 * strong, (plane.name, got)
     with pytest.raises(InputError, match="stripe"):
         ph.tag_intersections(0)

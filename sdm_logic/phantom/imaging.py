@@ -4,7 +4,8 @@ Signal model per material sample (normalised so untagged myocardium = 1).
 Each plane carries one (stripes) or two orthogonal (grid) tag sets applied at
 ED, with unit in-plane normals ``n_k`` and the tag phase
 ``phi_k = 2 pi n_k . (X - origin) / tag_spacing`` (dark tag lines at
-``phi_k = 0 mod 2 pi``, ``tag_spacing`` apart).  The tagged longitudinal
+``phi_k = 0 mod 2 pi``, ``tag_spacing`` apart; the second grid set may have
+its own ``second_tag_spacing``).  The tagged longitudinal
 magnetisation ``g`` of an ED point depends on ``tag_model``:
 
 - ``"raised_cosine"`` (default): ``g = prod_k (1 - cos phi_k) / 2`` in [0, 1].
@@ -62,21 +63,27 @@ class TagPattern:
         for stripes.
     origin : ndarray of shape (3,)
         A point on a dark tag line of every set (phase 0), mm LPS.
-    spacing : float
-        Tag period (distance between dark lines), mm.
+    spacing : float or ndarray of shape (K,)
+        Tag period (distance between dark lines), mm; one per set when the
+        sets differ.
     model : {"raised_cosine", "spamm"}, default "raised_cosine"
         Magnetisation model (module docstring).
     """
 
     directions: np.ndarray
     origin: np.ndarray
-    spacing: float
+    spacing: float | np.ndarray
     model: str = "raised_cosine"
 
     @property
     def n_sets(self) -> int:
         """Number of tag sets: 2 for a grid, 1 for stripes."""
         return len(self.directions)
+
+    @property
+    def spacings(self) -> np.ndarray:
+        """Tag period of every set, mm, shape (K,)."""
+        return np.broadcast_to(np.asarray(self.spacing, float), (self.n_sets,))
 
     def phase(self, X: np.ndarray) -> np.ndarray:
         """Unwrapped tag phases ``(..., K)`` (rad) carried by ED material points ``X (..., 3)``."""
@@ -149,7 +156,8 @@ def tag_pattern(
 ) -> TagPattern:
     """Tag sets of a plane of ``kind`` (``"SA"`` or ``"LA"``).
 
-    Grid: the image axes rotated by ``params.tag_angle(kind)``.  Stripes: the
+    Grid: the image axes rotated by ``params.tag_angle(kind)``, periods
+    ``tag_spacing`` and ``second_tag_spacing`` (if set).  Stripes: the
     first of these directions in SA planes; in LA planes the in-plane
     projection of the long axis (tag planes normal to the long axis).
     """
@@ -161,8 +169,10 @@ def tag_pattern(
         dirs = (k / np.linalg.norm(k))[None]
     elif params.tag_layout(kind) == "stripe":
         dirs = dirs[:1]
-    return TagPattern(dirs, np.asarray(params.heart_center, float), params.tag_spacing,
-                      params.tag_model)
+    spacing = params.tag_spacing
+    if len(dirs) == 2 and params.second_tag_spacing is not None:
+        spacing = np.array([params.tag_spacing, params.second_tag_spacing])
+    return TagPattern(dirs, np.asarray(params.heart_center, float), spacing, params.tag_model)
 
 
 def _pixel_centres(geometry: PlaneGeometry, shape: tuple[int, int]) -> np.ndarray:

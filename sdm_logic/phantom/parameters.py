@@ -93,6 +93,8 @@ class PhantomParameters:
         ``la_tag_angle_deg`` is not used); ``tag_model`` ``"raised_cosine"``
         (saturation pattern recovering to 1) or ``"spamm"`` (signed 1-1 SPAMM
         magnetisation, magnitude image; :mod:`~sdm_logic.phantom.imaging`);
+        ``second_tag_spacing`` period of the second grid set (None =
+        ``tag_spacing``; stripes use ``tag_spacing``);
         ``tag_fading`` effective
         T1 time constant of tag fading (s), ``blood_washout`` time constant
         of the tag washout in the blood pool (s), ``snr`` untagged myocardial
@@ -155,6 +157,7 @@ class PhantomParameters:
     sa_tags: Literal["grid", "stripe"] = "grid"
     la_tags: Literal["grid", "stripe"] = "grid"
     tag_model: Literal["raised_cosine", "spamm"] = "raised_cosine"
+    second_tag_spacing: float | None = None
 
     def __post_init__(self) -> None:
         self._check_numbers()
@@ -180,10 +183,10 @@ class PhantomParameters:
         """The same study with every length x ``length`` and every time x ``time``.
 
         Lengths (:data:`LENGTH_FIELDS`, mm: geometry, ``heart_center``, pixel
-        spacing, slices, tags, ``chest_gap``) and times (:data:`TIME_FIELDS`,
-        s) are multiplied; angles, fractions, counts, image size and signal
-        levels are kept, so the images are the same arrays and the motion is
-        the same map scaled about the LPS origin.
+        spacing, slices, tags, ``chest_gap``; ``second_tag_spacing`` if set)
+        and times (:data:`TIME_FIELDS`, s) are multiplied; angles, fractions,
+        counts, image size and signal levels are kept, so the images are the
+        same arrays and the motion is the same map scaled about the LPS origin.
         """
         if not (length > 0 and time > 0 and math.isfinite(length) and math.isfinite(time)):
             raise ParameterError(f"scaled: length and time must be positive, got {length}, {time}")
@@ -192,6 +195,8 @@ class PhantomParameters:
                    if name == "heart_center" else length * getattr(self, name))
             for name in LENGTH_FIELDS
         }
+        if self.second_tag_spacing is not None:
+            new["second_tag_spacing"] = length * self.second_tag_spacing
         new.update({name: time * getattr(self, name) for name in TIME_FIELDS})
         return replace(self, **new)
 
@@ -261,6 +266,13 @@ class PhantomParameters:
             value = getattr(self, name)
             if value is not None and not (isinstance(value, float | int) and math.isfinite(value)):
                 raise ParameterError(f"PhantomParameters.{name} must be a finite angle or None")
+        second = self.second_tag_spacing
+        if second is not None and not (math.isfinite(second) and second >= 2 * self.pixel_spacing):
+            raise ParameterError(
+                f"PhantomParameters.second_tag_spacing {second} mm is below 2 pixels "
+                f"({2 * self.pixel_spacing} mm) or not finite: tags cannot be resolved; increase "
+                "it or pass None (= tag_spacing)"
+            )
         if self.la_angles_deg is None:
             return
         a = np.asarray(self.la_angles_deg, float).reshape(-1)

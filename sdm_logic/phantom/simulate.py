@@ -73,8 +73,9 @@ class Phantom:
         plane = self.study.planes[plane_index]
         if mask is None:
             mask = plane.labels == self.study.myocardium_label
-        a = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.basis * geo.spacing))
-        b = (2 * np.pi / tag.spacing) * (tag.directions @ (geo.origin - tag.origin))
+        k = 2 * np.pi / tag.spacings
+        a = k[:, None] * (tag.directions @ (geo.basis * geo.spacing))
+        b = k * (tag.directions @ (geo.origin - tag.origin))
         rows, cols = mask.shape
         corners = np.array([[0, 0], [cols, 0], [0, rows], [cols, rows]], float) @ a.T + b
         lo, hi = np.floor(corners.min(0) / (2 * np.pi)), np.ceil(corners.max(0) / (2 * np.pi))
@@ -133,7 +134,7 @@ class Phantom:
         ok = m.inside_myocardium(X0)
         ij = ij0.copy()
         ij[ok] = geo.physical_to_index(m.forward(X0[ok], frame))
-        dphi_dx = (2 * np.pi / tag.spacing) * tag.directions  # (2, 3)
+        dphi_dx = (2 * np.pi / tag.spacings)[:, None] * tag.directions  # (2, 3)
         dx_dij = geo.basis * geo.spacing  # (3, 2)
         active = ok.copy()
         for _ in range(30):
@@ -170,8 +171,9 @@ class Phantom:
             Ell Erc Erl Ecl), ``det_F (F,n)``, ``contractility (n,)``,
             ``frame_times (F,)``, ``apex``, ``base_center``, ``long_axis``,
             ``rv_insertion`` (3,), ``es_frame``, ``tag_directions (P,2,3)``,
-            ``tag_origins (P,3)``, ``tag_spacing``, ``plane_names (P,)``
-            (``tag_directions[p, 1]`` is NaN in a stripe-tagged plane).
+            ``tag_origins (P,3)``, ``tag_spacing``, ``tag_spacings (P,2)``
+            (per plane and set, mm), ``plane_names (P,)`` (``tag_directions[p, 1]``
+            and ``tag_spacings[p, 1]`` are NaN in a stripe-tagged plane).
         """
         m = self.motion
         spacing = 0.3 * self.params.wall_thickness
@@ -193,13 +195,14 @@ class Phantom:
             "tag_directions": np.stack([_two_rows(t.directions) for t in self.tags]),
             "tag_origins": np.stack([t.origin for t in self.tags]),
             "tag_spacing": np.array(self.params.tag_spacing),
+            "tag_spacings": np.stack([_two_rows(t.spacings[:, None])[:, 0] for t in self.tags]),
             "plane_names": np.array([p.name for p in self.study.planes]),
         }
 
 
-def _two_rows(directions: np.ndarray) -> np.ndarray:
-    """Tag directions ``(K, 3)`` padded with NaN rows to ``(2, 3)``."""
-    return np.vstack([directions, np.full((2 - len(directions), 3), np.nan)])
+def _two_rows(rows: np.ndarray) -> np.ndarray:
+    """Per-set rows ``(K, n)`` padded with NaN rows to ``(2, n)``."""
+    return np.vstack([rows, np.full((2 - len(rows), rows.shape[1]), np.nan)])
 
 
 def _rv_insertion(motion: LVMotion) -> np.ndarray:
