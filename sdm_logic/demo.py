@@ -15,7 +15,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -165,7 +165,7 @@ def run_demo(
     force: bool = False,
     workers: int = 2,
     progress: Progress | None = None,
-    preset: str = "mouse",
+    preset: Literal["mouse", "human"] = "mouse",
 ) -> dict[str, Any]:
     """Run the demo and write its folder atomically.
 

@@ -611,3 +611,10 @@ def test_preset_flag_of_the_cli(tmp_path, monkeypatch):
     assert info["parameters"]["pixel_spacing"] == 1.3
     with pytest.raises(ParameterError, match="unknown phantom preset"):
         PhantomParameters.preset("rat")
+    import sdm_logic.demo as demo_mod
+
+    calls = []
+    monkeypatch.setattr(demo_mod, "run_demo", lambda out, **kw: calls.append(kw) or {"table": {}})
+    assert cli.main(["demo", "--preset", "human", "--out", str(tmp_path / "d")]) == 0
+    assert cli.main(["demo", "--out", str(tmp_path / "d")]) == 0
+    assert [c["preset"] for c in calls] == ["human", "mouse"]

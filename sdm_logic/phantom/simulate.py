@@ -25,13 +25,15 @@ class Phantom:
     params : PhantomParameters
         Settings it was made with.
     study : CineStudy
-        SA planes (base to apex), then ``LA1`` (4-chamber) and ``LA2``; ED
-        labels and ``rv_insertion`` set; ``metadata["phantom"]`` holds the
+        SA planes (base to apex), then ``LA1..LAm`` (``params.la_view_angles``;
+        default ``LA1`` 4-chamber and ``LA2``); ED labels (empty myocardium in
+        SA slices beyond the heart) and ``rv_insertion`` set; ``metadata["phantom"]`` holds the
         parameters and seed.
     motion : LVMotion
         Analytic motion, strain and ED geometry.
     tags : list of TagPattern
-        Tag pattern of each plane (same order as ``study.planes``).
+        Tag pattern of each plane (same order as ``study.planes``): two
+        directions for a grid, one for stripes.
     seed : int
         Seed of the noise.
     """
@@ -224,7 +226,8 @@ def simulate(
     Parameters
     ----------
     params : PhantomParameters, optional
-        Defaults: a mouse study at 7 T (:class:`PhantomParameters`).
+        Defaults: a mouse study at 7 T (:class:`PhantomParameters`; see
+        :meth:`PhantomParameters.preset` for the human protocol).
     seed : int, default 0
         Seed of the Rician noise (the only random draw).
     progress : bool or callable, optional
