@@ -94,9 +94,8 @@ class PhantomParameters:
         (saturation pattern recovering to 1) or ``"spamm"`` (signed 1-1 SPAMM
         magnetisation, magnitude image; :mod:`~sdm_logic.phantom.imaging`);
         ``second_tag_spacing`` period of the second grid set (None =
-        ``tag_spacing``; stripes use ``tag_spacing``);
-        ``tag_fading`` effective
-        T1 time constant of tag fading (s), ``blood_washout`` time constant
+        ``tag_spacing``; stripes use ``tag_spacing``); ``tag_fading``
+        effective T1 time constant of tag fading (s), ``blood_washout`` time constant
         of the tag washout in the blood pool (s), ``snr`` untagged myocardial
         signal over the noise standard deviation per channel, ``psf_sigma``
         Gaussian point-spread (pixels), ``supersampling`` samples per pixel
@@ -177,7 +176,7 @@ class PhantomParameters:
         """
         if name not in PRESETS:
             raise ParameterError(f"unknown phantom preset {name!r}; choose one of {list(PRESETS)}")
-        return cls(**{**PRESETS[name], **changes})
+        return cls.from_dict({**PRESETS[name], **changes})
 
     def scaled(self, length: float = 1.0, time: float = 1.0) -> PhantomParameters:
         """The same study with every length x ``length`` and every time x ``time``.
