@@ -78,11 +78,11 @@ def _preset_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _preset_parameters(args: argparse.Namespace) -> dict:
-    """``{"params": PhantomParameters}`` of ``--preset``, or ``{}`` for the defaults."""
+def _preset_parameters(args: argparse.Namespace, key: str) -> dict:
+    """``{key: PhantomParameters}`` of ``--preset``, or ``{}`` (the callee's defaults)."""
     from .phantom import PhantomParameters
 
-    return {} if args.preset is None else {"params": PhantomParameters.preset(args.preset)}
+    return {} if args.preset is None else {key: PhantomParameters.preset(args.preset)}
 
 
 def _solver_options(p: argparse.ArgumentParser) -> None:
@@ -208,7 +208,7 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
     if args.cohort is not None or args.infarct_fraction is not None:
         return _phantom_cohort(args)
     with atomic_output_dir(args.out) as tmp:  # refuses a non-empty --out before simulating
-        ph = simulate(**_preset_parameters(args), seed=args.seed, progress=True)
+        ph = simulate(**_preset_parameters(args, "params"), seed=args.seed, progress=True)
         paths = write_phantom(ph, tmp, overwrite=True)
         if args.preview:
             paths["preview"] = preview_figure(ph, tmp / "preview.png")
@@ -227,9 +227,8 @@ def _phantom_cohort(args: argparse.Namespace) -> int:
     if args.preview:
         raise ParameterError("--preview writes one study's figure; omit it with --cohort")
     fraction = 0.5 if args.infarct_fraction is None else args.infarct_fraction
-    base = _preset_parameters(args).get("params")
     table = write_cohort(args.out, args.cohort, infarct_fraction=fraction, seed=args.seed,
-                         base=base, progress=True)
+                         progress=True, **_preset_parameters(args, "base"))
     print(f"cohort: {table}")
     return 0
 
