@@ -420,7 +420,8 @@ def test_per_plane_tag_angles_measured_from_the_ed_spectrum(model):
               tag_model=model)
     ph = simulate(p, seed=0)
     period = p.tag_spacing / p.pixel_spacing
-    for plane, want in zip(ph.study.planes, (20.0, -33.0), strict=True):
+    for k, (plane, want) in enumerate(zip(ph.study.planes, (20.0, -33.0), strict=True)):
+        assert np.allclose(ph.tag_angles_deg(k), np.array([want, want + 90]) % 180)
         img = plane.images[0]
         for a in (want, want + 90):
             got, got_period, _ = _spectrum_peak(img, a, period)
@@ -450,10 +451,11 @@ def test_stripe_planes_have_one_tag_direction():
     ph = simulate(p, seed=0)
     period = p.tag_spacing / p.pixel_spacing
     assert [t.n_sets for t in ph.tags] == [1, 1, 1]
-    for plane, tag in zip(ph.study.planes, ph.tags, strict=True):
+    for k, (plane, tag) in enumerate(zip(ph.study.planes, ph.tags, strict=True)):
         if plane.kind == "LA":  # wave vector = the long axis: image j runs base -> apex
             assert np.allclose(np.abs(tag.directions[0] @ ph.motion.long_axis), 1)
         want = 25.0 if plane.kind == "SA" else 90.0
+        assert np.allclose(ph.tag_angles_deg(k), [want])
         got, _, strong = _spectrum_peak(plane.images[0], want, period)
         _, _, across = _spectrum_peak(plane.images[0], want + 90, period)
         assert _angle_error(got, want) < 1.0 and across < 1e-2 * strong, (plane.name, got)
@@ -609,6 +611,8 @@ def test_preset_flag_of_the_cli(tmp_path, monkeypatch):
     assert seen == [PhantomParameters.preset("human")]
     info = json.loads((tmp_path / "h" / "phantom.json").read_text())
     assert info["parameters"]["pixel_spacing"] == 1.3
+    assert info["tags"]["SA0"] == {"angles_deg": [0.0, 90.0], "spacings_mm": [7.0, 7.0],
+                                   "model": "spamm"}
     with pytest.raises(ParameterError, match="unknown phantom preset"):
         PhantomParameters.preset("rat")
     import sdm_logic.demo as demo_mod

@@ -34,6 +34,8 @@ API
 - ``ph.tag_phase(plane_index, X) -> (..., K)`` - unwrapped ED tag phases of
   material points for the ``K`` tag directions of that plane (2 grid,
   1 stripes; ``ph.tags[plane_index]``).
+- ``ph.tag_angles_deg(plane_index) -> (K,)`` - angles (deg, [0, 180)) of the
+  tag normals in the image axes ``(i, j)`` of that plane.
 - ``ph.apparent_inplane(plane_index, ij_ed (m, 2), frame) -> (m, 2)`` - where
   the tag point seen at pixel ``ij_ed`` at ED appears in the same plane at
   ``frame`` (the in-plane crossing of the material curve with the same pair of

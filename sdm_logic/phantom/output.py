@@ -37,7 +37,8 @@ def write_phantom(
     ``la1.nii.gz`` ... ``la{m}.nii.gz`` (one slice each, one per LA plane;
     none without LA planes), ``sa_labels.nii.gz``, ``la1_labels.nii.gz`` ...
     (ED, 2 = myocardium, 3 = blood pool), ``ground_truth.npz`` (:meth:`Phantom.ground_truth`) and
-    ``phantom.json`` (parameters, seed, geometry summary).
+    ``phantom.json`` (parameters, seed, geometry summary, per plane the tag
+    angles in the image axes and the tag spacings).
 
     Parameters
     ----------
@@ -85,6 +86,14 @@ def write_phantom(
             "long_axis_lps": m.long_axis.tolist(),
             "rv_insertion_lps_mm": study.rv_insertion.tolist(),
             "planes": [p.name for p in study.planes],
+            "tags": {
+                p.name: {
+                    "angles_deg": phantom.tag_angles_deg(k).tolist(),
+                    "spacings_mm": phantom.tags[k].spacings.tolist(),
+                    "model": phantom.tags[k].model,
+                }
+                for k, p in enumerate(study.planes)
+            },
             "files": {k: v.name for k, v in paths.items()},
         }
         paths["parameters"].write_text(json.dumps(info, indent=2))

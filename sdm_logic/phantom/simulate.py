@@ -89,6 +89,16 @@ class Phantom:
         ij, r = ij[ok], r[ok]
         return ij[mask[r[:, 1], r[:, 0]]]
 
+    def tag_angles_deg(self, plane_index: int) -> np.ndarray:
+        """Angles ``(K,)`` (deg in [0, 180), to 1e-9) of the tag normals in the image axes.
+
+        Measured from the image ``i`` axis (columns) toward ``j`` (rows), as a
+        tag detector sees the wave vectors ``(cos a, sin a)`` in ``(i, j)``.
+        """
+        geo, tag = self._plane(plane_index)
+        d = tag.directions @ geo.basis  # (K, 2): (i, j) components
+        return np.round(np.rad2deg(np.arctan2(d[:, 1], d[:, 0])), 9) % 180.0  # no 180 - 1e-15
+
     def tag_phase(self, plane_index: int, X: np.ndarray) -> np.ndarray:
         """Unwrapped ED tag phases ``(..., K)`` (rad) of material points ``X (..., 3)``.
 
