@@ -501,7 +501,7 @@ def test_spamm_intensities_follow_the_formula():
     assert img[chest].min() < 0.05 * p.chest_signal  # magnitude: dark lines reach zero
 
 
-def test_la_planes_at_any_angle_about_the_long_axis():
+def test_la_planes_at_any_angle_about_the_long_axis(tmp_path):
     views = (0.0, 30.0, 95.0, 150.0)
     p = _fast(la_angles_deg=views, n_frames=2)
     m = LVMotion(p)
@@ -519,10 +519,16 @@ def test_la_planes_at_any_angle_about_the_long_axis():
         assert np.isclose(got, v, atol=1e-9)
     ph = simulate(_fast(la_angles_deg=(), n_frames=2, n_sa=1))
     assert [pl.name for pl in ph.study.planes] == ["SA0"]
+    assert preview_figure(ph, tmp_path / "sa_only.png").exists()  # SA row only
     with pytest.raises(ParameterError, match="same plane"):
         _fast(la_angles_deg=(10.0, 190.0))
     with pytest.raises(ParameterError, match="0 to 4"):
         _fast(la_angles_deg=(0.0, 20.0, 40.0, 60.0, 80.0))
+
+
+def test_preview_rejects_a_missing_la_plane(small, tmp_path):
+    with pytest.raises(InputError, match="la_index"):
+        preview_figure(small, tmp_path / "q.png", la_index=2)
 
 
 def test_sa_stack_may_overhang_the_heart():

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OutputError
+from ..errors import InputError, OutputError
 from ..imageio import write_labels, write_stack
 from .simulate import Phantom
 
@@ -116,7 +116,7 @@ def preview_figure(
     sa_index : int, optional
         Index among the SA planes; default the middle slice.
     la_index : int, default 0
-        Index among the LA planes.
+        Index among the LA planes (the LA row is left out if there is none).
 
     Returns
     -------
@@ -130,16 +130,20 @@ def preview_figure(
 
     study = phantom.study
     sa = study.sa_planes[len(study.sa_planes) // 2 if sa_index is None else sa_index]
-    la = study.la_planes[la_index]
+    if study.la_planes and not 0 <= la_index < len(study.la_planes):
+        raise InputError(f"la_index must be in [0, {len(study.la_planes)}), got {la_index}")
+    shown = (sa, *study.la_planes[la_index : la_index + 1])  # SA only without LA planes
     frames = [0, phantom.es_frame, study.n_frames - 1]
     titles = ["ED", "end-systole", "last frame"]
     # window on the myocardium (the bright blood pool saturates) and crop to the heart
-    myo = [pl.images[np.ix_(frames)][:, pl.labels == study.myocardium_label] for pl in (sa, la)]
+    myo = [pl.images[np.ix_(frames)][:, pl.labels == study.myocardium_label] for pl in shown]
     vmax = float(np.percentile(np.concatenate([v.ravel() for v in myo]), 99.5))
     fov = sa.geometry.spacing[0] * min(sa.images.shape[1:])
     bar_mm = 10.0 ** np.floor(np.log10(fov / 10))  # 1 mm for the mouse, 10 mm for the human
-    fig, axes = plt.subplots(2, 3, figsize=(9.6, 6.6), constrained_layout=True)
-    for row, plane in enumerate((sa, la)):
+    fig, axes = plt.subplots(
+        len(shown), 3, figsize=(9.6, 3.3 * len(shown)), constrained_layout=True, squeeze=False
+    )
+    for row, plane in enumerate(shown):
         jj, ii = np.nonzero(plane.labels > 0)
         half = int(0.75 * max(np.ptp(jj), np.ptp(ii))) + 1
         cj, ci = (jj.min() + jj.max()) // 2, (ii.min() + ii.max()) // 2
