@@ -533,9 +533,9 @@ def test_preview_rejects_a_missing_la_plane(small, tmp_path):
 
 def test_sa_stack_may_overhang_the_heart():
     p = _fast(n_sa=10, sa_base_offset=-0.6, sa_spacing=0.8, n_frames=2, la_angles_deg=())
-    z = np.array([(pl.geometry.origin - LVMotion(p).apex) @ LVMotion(p).long_axis
-                  for pl in simulate(p).study.planes])
     ph = simulate(p)
+    m = ph.motion
+    z = np.array([(pl.geometry.origin - m.apex) @ m.long_axis for pl in ph.study.planes])
     myo = [int((pl.labels == 2).sum()) for pl in ph.study.planes]
     assert z[0] > p.long_axis_length and z[-1] < 0  # above the base and below the apex
     assert myo[0] == 0 and myo[-1] == 0 and min(myo[1:-1]) > 0
