@@ -373,8 +373,10 @@ def _fast(**changes) -> PhantomParameters:
     return PhantomParameters(**{**base, **changes})
 
 
-def _spectrum_peak(img: np.ndarray, angle_deg: float, period_px: float) -> tuple[float, float]:
-    """Angle (deg mod 180) and power of the strongest spectral peak near a wave vector.
+def _spectrum_peak(
+    img: np.ndarray, angle_deg: float, period_px: float
+) -> tuple[float, float, float]:
+    """Angle (deg mod 180), period (px) and power of the strongest spectral peak near a wave vector.
 
     The peak of ``|sum w img exp(-2 pi i k.x)|`` (Hann window ``w``, ``x = (i, j)``)
     is searched on a fine polar grid within 10 degrees and 10 % of frequency around
@@ -396,7 +398,7 @@ def _spectrum_peak(img: np.ndarray, angle_deg: float, period_px: float) -> tuple
     k0 = max(ks, key=power)
     k = minimize(lambda k: -power(k), k0, method="Nelder-Mead",
                  options={"xatol": 1e-7, "fatol": 1e-9}).x
-    return float(np.rad2deg(np.arctan2(k[1], k[0])) % 180), power(k)
+    return float(np.rad2deg(np.arctan2(k[1], k[0])) % 180), 1 / np.hypot(*k), power(k)
 
 
 def _angle_error(a: float, b: float) -> float:
@@ -418,11 +420,29 @@ def test_per_plane_tag_angles_measured_from_the_ed_spectrum(model):
               tag_model=model)
     ph = simulate(p, seed=0)
     period = p.tag_spacing / p.pixel_spacing
-    for plane, want in zip(ph.study.planes, (20.0, -33.0), strict=True):
+    for k, (plane, want) in enumerate(zip(ph.study.planes, (20.0, -33.0), strict=True)):
+        assert np.allclose(ph.tag_angles_deg(k), np.array([want, want + 90]) % 180)
         img = plane.images[0]
         for a in (want, want + 90):
-            got, _ = _spectrum_peak(img, a, period)
+            got, got_period, _ = _spectrum_peak(img, a, period)
             assert _angle_error(got, a) < 1.0, (plane.name, a, got)
+            assert abs(got_period / period - 1) < 0.01, (plane.name, a, got_period)
+
+
+def test_unequal_grid_spacings_measured_from_the_ed_spectrum():
+    p = _fast(n_sa=1, la_angles_deg=(0.0,), tag_angle_deg=35.0, second_tag_spacing=1.1,
+              tag_model="spamm")
+    ph = simulate(p, seed=0)
+    img = ph.study.planes[0].images[0]
+    for a, period in ((35.0, 7.0), (125.0, 11.0)):
+        got, got_period, _ = _spectrum_peak(img, a, period)
+        assert _angle_error(got, a) < 1.0 and abs(got_period / period - 1) < 0.01, (a, got_period)
+    ij = ph.tag_intersections(0, mask=np.ones((96, 96), bool))
+    phase = ph.tag_phase(0, ph.study.planes[0].geometry.index_to_physical(ij)) / (2 * np.pi)
+    assert len(ij) > 50 and np.allclose(phase, np.round(phase), atol=1e-9)
+    assert np.allclose(ph.ground_truth(ph.motion.apex[None])["tag_spacings"], [0.7, 1.1])
+    with pytest.raises(ParameterError, match="second_tag_spacing"):
+        _fast(second_tag_spacing=0.1)
 
 
 def test_stripe_planes_have_one_tag_direction():
@@ -431,12 +451,13 @@ def test_stripe_planes_have_one_tag_direction():
     ph = simulate(p, seed=0)
     period = p.tag_spacing / p.pixel_spacing
     assert [t.n_sets for t in ph.tags] == [1, 1, 1]
-    for plane, tag in zip(ph.study.planes, ph.tags, strict=True):
+    for k, (plane, tag) in enumerate(zip(ph.study.planes, ph.tags, strict=True)):
         if plane.kind == "LA":  # wave vector = the long axis: image j runs base -> apex
             assert np.allclose(np.abs(tag.directions[0] @ ph.motion.long_axis), 1)
         want = 25.0 if plane.kind == "SA" else 90.0
-        got, strong = _spectrum_peak(plane.images[0], want, period)
-        _, across = _spectrum_peak(plane.images[0], want + 90, period)
+        assert np.allclose(ph.tag_angles_deg(k), [want])
+        got, _, strong = _spectrum_peak(plane.images[0], want, period)
+        _, _, across = _spectrum_peak(plane.images[0], want + 90, period)
         assert _angle_error(got, want) < 1.0 and across < 1e-2 * strong, (plane.name, got)
     with pytest.raises(InputError, match="stripe"):
         ph.tag_intersections(0)
@@ -480,7 +501,7 @@ def test_spamm_intensities_follow_the_formula():
     assert img[chest].min() < 0.05 * p.chest_signal  # magnitude: dark lines reach zero
 
 
-def test_la_planes_at_any_angle_about_the_long_axis():
+def test_la_planes_at_any_angle_about_the_long_axis(tmp_path):
     views = (0.0, 30.0, 95.0, 150.0)
     p = _fast(la_angles_deg=views, n_frames=2)
     m = LVMotion(p)
@@ -498,17 +519,23 @@ def test_la_planes_at_any_angle_about_the_long_axis():
         assert np.isclose(got, v, atol=1e-9)
     ph = simulate(_fast(la_angles_deg=(), n_frames=2, n_sa=1))
     assert [pl.name for pl in ph.study.planes] == ["SA0"]
+    assert preview_figure(ph, tmp_path / "sa_only.png").exists()  # SA row only
     with pytest.raises(ParameterError, match="same plane"):
         _fast(la_angles_deg=(10.0, 190.0))
     with pytest.raises(ParameterError, match="0 to 4"):
         _fast(la_angles_deg=(0.0, 20.0, 40.0, 60.0, 80.0))
 
 
+def test_preview_rejects_a_missing_la_plane(small, tmp_path):
+    with pytest.raises(InputError, match="la_index"):
+        preview_figure(small, tmp_path / "q.png", la_index=2)
+
+
 def test_sa_stack_may_overhang_the_heart():
     p = _fast(n_sa=10, sa_base_offset=-0.6, sa_spacing=0.8, n_frames=2, la_angles_deg=())
-    z = np.array([(pl.geometry.origin - LVMotion(p).apex) @ LVMotion(p).long_axis
-                  for pl in simulate(p).study.planes])
     ph = simulate(p)
+    m = ph.motion
+    z = np.array([(pl.geometry.origin - m.apex) @ m.long_axis for pl in ph.study.planes])
     myo = [int((pl.labels == 2).sum()) for pl in ph.study.planes]
     assert z[0] > p.long_axis_length and z[-1] < 0  # above the base and below the apex
     assert myo[0] == 0 and myo[-1] == 0 and min(myo[1:-1]) > 0
@@ -590,5 +617,14 @@ def test_preset_flag_of_the_cli(tmp_path, monkeypatch):
     assert seen == [PhantomParameters.preset("human")]
     info = json.loads((tmp_path / "h" / "phantom.json").read_text())
     assert info["parameters"]["pixel_spacing"] == 1.3
+    assert info["tags"]["SA0"] == {"angles_deg": [0.0, 90.0], "spacings_mm": [7.0, 7.0],
+                                   "model": "spamm"}
     with pytest.raises(ParameterError, match="unknown phantom preset"):
         PhantomParameters.preset("rat")
+    import sdm_logic.demo as demo_mod
+
+    calls = []
+    monkeypatch.setattr(demo_mod, "run_demo", lambda out, **kw: calls.append(kw) or {"table": {}})
+    assert cli.main(["demo", "--preset", "human", "--out", str(tmp_path / "d")]) == 0
+    assert cli.main(["demo", "--out", str(tmp_path / "d")]) == 0
+    assert [c["preset"] for c in calls] == ["human", "mouse"]
