@@ -2,7 +2,10 @@
 
 Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in
 :func:`build_parser`.  Bad input raises :class:`~sdm_logic.errors.SDMError`,
-which :func:`main` turns into a one-line message and exit code 2.
+which :func:`main` turns into a one-line message and exit code 2.  An analysis
+that runs but is unreliable is not an error: ``sdm run`` and ``sdm demo`` print
+the quality verdict and its reasons on stderr, and ``sdm run --strict`` exits
+with 3 unless the verdict is good.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="new or empty output folder")
     _solver_options(run)
     run.add_argument("--force", action="store_true", help="replace a non-empty --out")
+    run.add_argument("--strict", action="store_true",
+                     help="exit 3 unless the quality verdict is good (outputs are still written)")
     run.set_defaults(func=_cmd_run)
 
     demo = sub.add_parser("demo", help="the whole system on the built-in phantom")
@@ -154,7 +159,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
         finally:
             bar.close()
     print(f"sdm run: wrote {args.out}")
-    return 0
+    _print_quality("sdm run", result.quality)
+    return 3 if args.strict and result.quality.verdict != "good" else 0
+
+
+def _print_quality(prefix: str, quality) -> None:
+    """The verdict and its reasons on stderr, one line each."""
+    print(f"{prefix}: quality {quality.verdict}", file=sys.stderr)
+    for reason in quality.reasons:
+        print(f"  - {reason}", file=sys.stderr)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -172,6 +185,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     print(f"sdm demo: wrote {args.out}")
+    _print_quality("sdm demo (default phantom, l1l2)", out["quality"])
     print("mean deformation error over the phantoms (mm): average / min / max / median")
     for method, row in out["table"].items():
         print(

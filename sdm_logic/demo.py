@@ -164,8 +164,10 @@ def run_demo(
     Returns
     -------
     dict
-        ``table`` (Table 1: average/min/max/median mean error per method, mm)
-        and ``rows`` (per variant and method).
+        ``table`` (Table 1: average/min/max/median mean error per method, mm),
+        ``rows`` (per variant and method) and ``quality`` (the
+        :class:`~sdm_logic.quality.QualityReport` of the default phantom's
+        SDM-L1+L2 analysis, the one written out).
     """
     params = params or SDMParameters()
     others = [(k, seed, params) for k in range(1, variants)]
@@ -196,4 +198,4 @@ def run_demo(
         _write_comparison(tmp, rows, table)
     if progress is not None:
         progress(1.0, "demo written")
-    return {"table": table, "rows": rows}
+    return {"table": table, "rows": rows, "quality": results["l1l2"].quality}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ import pyvista as pv
 from .errors import CancelledError, InputError, ParameterError
 from .imageio import CineStudy
 from .model import MeshlessModel, build_model
+from .quality import QualityReport, assess, gross_error_flags
 from .solver import METHODS, Fit, Method, SparseDeformableModel
 from .strain import Strain, StrainCurves, compute, curves
 from .tagging import ControlTracks, track_study
@@ -131,6 +133,9 @@ class AnalysisResult:
         Seconds per stage.
     notes : list of str
         Caveats of this analysis (e.g. no long-axis planes).
+    quality : QualityReport
+        Verdict on the reliability of the analysis (computed on first access,
+        :func:`sdm_logic.quality.assess`).
     """
 
     study: CineStudy
@@ -161,6 +166,22 @@ class AnalysisResult:
     def gross_errors(self) -> np.ndarray:
         """Number of control points with a non-zero sparse error, per frame, (F,)."""
         return (self.outlier_magnitude() > 0).sum(axis=1)
+
+    @cached_property
+    def quality(self) -> QualityReport:
+        """Quality verdict: lost tracks, gross errors, phase residuals, solver convergence."""
+        fit, tracks, used = self.fit, self.tracks, self.used
+        gamma = fit.gamma if np.isfinite(fit.gamma) else 0.1 * self.model.graph.median_distance
+        residual = None if tracks.residual is None else tracks.residual[:, used]
+        return assess(
+            tracks.valid[:, used],
+            tracks.plane[used],
+            gross_error_flags(fit.outliers, fit.residuals, fit.method, gamma),
+            residual,
+            converged=fit.converged,
+            iterations=fit.n_iter,
+            plane_names=[p.name or f"plane {n}" for n, p in enumerate(self.study.planes)],
+        )
 
     def frame_grids(self) -> list[pv.UnstructuredGrid]:
         """One volumetric grid per frame with the strain point data (``vtkio.frame_grid``)."""

@@ -80,6 +80,7 @@ def plot_strain_curves(
     series: Sequence[str] = ("global", "mid"),
     components: Sequence[str] = ("Err", "Ecc", "Ell"),
     title: str = "Strain over the cardiac cycle",
+    questionable: Sequence[int] = (),
 ) -> Path:
     """Strain curves in the style of the paper's Fig. 3, saved as PNG.
 
@@ -97,6 +98,9 @@ def plot_strain_curves(
         One row per component; add shears (``"Erc"`` ...) as wanted.
     title : str
         Figure title.
+    questionable : sequence of int, default ()
+        Frames the quality verdict found questionable, shaded (each frame's
+        span reaches halfway to its neighbours).
 
     Returns
     -------
@@ -114,6 +118,7 @@ def plot_strain_curves(
     for col, label in enumerate(series):
         for row, c in enumerate(rows):
             ax = axes[row, col]
+            _shade_frames(ax, xs[0], questionable)
             for x, (name, cur, style) in zip(xs, styles, strict=True):
                 ax.plot(x, 100 * cur.series(label)[:, c], label=name, **style)
             ax.axhline(0, color="0.6", lw=0.6)
@@ -128,6 +133,20 @@ def plot_strain_curves(
     fig.suptitle(title)
     fig.savefig(path, dpi=110)
     return Path(path)
+
+
+def _shade_frames(ax, x: np.ndarray, frames: Sequence[int]) -> None:
+    """Shade the spans of ``frames`` on the axis ``x`` (F,), each halfway to its neighbours."""
+    if len(frames) == 0:
+        return
+    if min(frames) < 0 or max(frames) >= len(x):
+        raise InputError(f"questionable frames must lie in [0, {len(x) - 1}], got {list(frames)}")
+    mid = (x[1:] + x[:-1]) / 2 if len(x) > 1 else np.zeros(0)
+    edges = np.r_[x[0] - (mid[0] - x[0] if len(mid) else 0.5), mid,
+                  x[-1] + (x[-1] - mid[-1] if len(mid) else 0.5)]
+    for k, f in enumerate(sorted(set(int(f) for f in frames))):
+        ax.axvspan(edges[f], edges[f + 1], color="tab:orange", alpha=0.18, lw=0,
+                   label="questionable frames" if k == 0 else None)
 
 
 def _bullseye_wedges():

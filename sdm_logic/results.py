@@ -5,7 +5,7 @@ Layout of the folder (``sdm run`` and each study of ``sdm demo``)::
     mesh/frame.pvd, mesh/frame_000.vtu ...   volumetric grids with strain point data
     endo/endo.pvd, epi/epi.pvd (+ .vtp)      surfaces with interpolated strain
     strain_curves.csv                        frame, time_s, segment, component, value
-    summary.json                             parameters, peaks, timing, gross errors
+    summary.json                             parameters, peaks, timing, gross errors, quality
     strain_curves.png, bullseye.png, render_es.png
 """
 
@@ -55,6 +55,7 @@ def summary_of(result: AnalysisResult) -> dict[str, Any]:
         "peaks": peak_summary(result.curves),
         "timing_s": {k: round(v, 3) for k, v in result.timings.items()},
         "notes": result.notes,
+        "quality": result.quality.to_dict(),
     }
 
 
@@ -90,8 +91,11 @@ def write_result_into(
     write_curves_csv(out / "strain_curves.csv", result.curves)
     methods = dict(compare or {})
     methods.setdefault(result.params.method, result.curves)
+    quality = result.quality
     plot_strain_curves(
-        out / "strain_curves.png", methods, truth=truth, title=f"Strain: {result.study.name}"
+        out / "strain_curves.png", methods, truth=truth,
+        title=f"Strain: {result.study.name} (quality: {quality.verdict})",
+        questionable=quality.questionable_frames,
     )
     plot_bullseye(out / "bullseye.png", result.curves)
     es = end_systolic_frame(result.curves)

@@ -457,6 +457,7 @@ def _assemble(full, kind, direc, grad_c, conf, resid, mask, geometry, motion_px,
         plane=np.full(n_ctrl, plane_index),
         kind=kind,
         pixels=full,
+        residual=resid,
     )
 
 

@@ -41,6 +41,11 @@ class ControlTracks:
         fits; ``dense_spacing`` of :func:`~sdm_logic.tagging.track_plane`).
     pixels : ndarray of shape (F, m, 2)
         Tracked positions as continuous ``(i, j)`` indices of the point's plane.
+    residual : ndarray of shape (F, m) or None
+        Phase residual of the tracked position against the point's ED phase
+        pair, rad (the largest of the two tag directions' wrapped phase
+        differences; 0 at ED, inf where no phase match was found); None when
+        the tracker did not record it.
     """
 
     ed_positions: np.ndarray
@@ -51,6 +56,7 @@ class ControlTracks:
     plane: np.ndarray
     kind: np.ndarray
     pixels: np.ndarray
+    residual: np.ndarray | None = None
 
     @property
     def n_points(self) -> int:
@@ -64,9 +70,14 @@ class ControlTracks:
 
     @classmethod
     def concatenate(cls, tracks: list[ControlTracks]) -> ControlTracks:
-        """Join tracks of several planes (same frames) along the point axis."""
-        axes = {"positions": 1, "valid": 1, "confidence": 1, "pixels": 1}
+        """Join tracks of several planes (same frames) along the point axis.
+
+        ``residual`` is kept only when every part has one.
+        """
+        axes = {"positions": 1, "valid": 1, "confidence": 1, "pixels": 1, "residual": 1}
+        names = [n for n in cls.__annotations__
+                 if all(getattr(t, n) is not None for t in tracks)]
         return cls(**{
             name: np.concatenate([getattr(t, name) for t in tracks], axis=axes.get(name, 0))
-            for name in cls.__annotations__
+            for name in names
         })
