@@ -53,6 +53,14 @@ def test_l1l2_beats_ldm_and_l1(phantom, results):
     assert err["l1l2"] < err["l1"]
 
 
+def test_default_phantom_quality_is_good(results):
+    """Issue 14 item 4: the default phantom, every method, is a good study (no reasons)."""
+    for method, res in results.items():
+        q = res.quality
+        assert (q.verdict, q.reasons) == ("good", []), method
+        assert q.converged and q.lost_fraction.shape == (res.study.n_frames, len(q.planes))
+
+
 def test_outputs_load_with_every_array(tmp_path, results):
     res = results["l1l2"]
     out = write_result(tmp_path / "run", res)

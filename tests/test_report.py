@@ -137,3 +137,21 @@ def test_summary_json_strict_and_peaks(analysis, tmp_path):
     assert back["bad"] is None and back["arr"] == [0, 1, 2] and back["n_gross_errors"] == 12
     assert back["peaks"]["mid"]["Err"]["peak"] == pytest.approx(c.peak[1, 0])
     assert back["out"] == str(tmp_path)
+
+
+def test_questionable_frames_are_shaded(analysis, tmp_path):
+    from matplotlib.figure import Figure
+
+    from sdm_logic.report import _shade_frames
+
+    ax = Figure().subplots()
+    x = np.array([0.0, 10.0, 20.0, 40.0])
+    _shade_frames(ax, x, [0, 3, 3])
+    spans = [(p.get_x(), p.get_x() + p.get_width()) for p in ax.patches]
+    assert spans == [(-5.0, 5.0), (30.0, 50.0)]
+    assert [p.get_label() for p in ax.patches][0] == "questionable frames"
+    c = analysis[3]
+    p = plot_strain_curves(tmp_path / "q.png", {"l1l2": c}, questionable=[2, 3])
+    assert png_size(p)[0] > 0
+    with pytest.raises(InputError, match="questionable frames"):
+        plot_strain_curves(tmp_path / "x.png", {"l1l2": c}, questionable=[7])

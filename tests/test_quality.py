@@ -1,0 +1,222 @@
+"""Quality verdict: the rules on constructed figures, and unreliable studies that are never good."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from sdm_logic.cli import main
+from sdm_logic.errors import InputError, ParameterError
+from sdm_logic.phantom import PhantomParameters, simulate, write_phantom
+from sdm_logic.pipeline import SDMParameters, analyze
+from sdm_logic.quality import QualityThresholds, assess, gross_error_flags
+from sdm_logic.report import write_summary
+
+NAMES = ["SA1", "SA2", "LA1"]
+F, PER_PLANE = 9, 20
+
+
+def _clean():
+    """All tracks observed, no gross error, tiny residuals: 3 planes of 20 tracks, 9 frames."""
+    plane = np.repeat([0, 1, 2], PER_PLANE)
+    valid = np.ones((F, plane.size), bool)
+    gross = np.zeros_like(valid)
+    residual = np.full(valid.shape, 0.003)
+    return valid, plane, gross, residual
+
+
+def _assess(valid, plane, gross, residual, **kwargs):
+    opts = {"converged": True, "iterations": 40, "plane_names": NAMES} | kwargs
+    return assess(valid, plane, gross, residual, **opts)
+
+
+def test_clean_study_is_good():
+    q = _assess(*_clean())
+    assert q.verdict == "good" and q.reasons == [] and q.questionable_frames == []
+    assert q.planes == NAMES
+    assert np.all(q.lost_fraction == 0) and np.all(q.gross_error_fraction == 0)
+    assert np.allclose(q.median_phase_residual, 0.003)
+
+
+def test_lost_tracks_in_one_plane_make_frames_questionable():
+    valid, plane, gross, residual = _clean()
+    valid[3:5, PER_PLANE: PER_PLANE + 16] = False  # SA2 loses 16 of 20 tracks in frames 3-4
+    valid[6, :15] = False  # SA1 loses 15 of 20 in frame 6: 75 %, not above the limit
+    q = _assess(valid, plane, gross, residual)
+    assert q.verdict == "questionable"
+    assert q.questionable_frames == [3, 4]
+    assert q.lost_fraction[3, 1] == pytest.approx(0.8) and q.lost_fraction[6, 0] == 0.75
+    assert len(q.reasons) == 1
+    assert q.reasons[0].startswith("SA2: tracks lost above 75 % in frames 3-4")
+    # the lost tracks are not observed: no gross-error fraction over them
+    assert q.gross_error_fraction[3, 1] == 0
+    assert q.overall_lost == pytest.approx((32 + 15) / (8 * 60))
+
+
+def test_gross_errors_count_among_observed_tracks():
+    valid, plane, gross, residual = _clean()
+    gross[2, 2 * PER_PLANE: 2 * PER_PLANE + 11] = True  # LA1: 11 of 20 flagged in frame 2
+    gross[5, 2 * PER_PLANE: 2 * PER_PLANE + 6] = True  # LA1 frame 5: 6 flagged of 10 observed
+    valid[5, 2 * PER_PLANE + 10:] = False
+    gross[5, 2 * PER_PLANE + 10:] = True  # flags on lost tracks do not count
+    q = _assess(valid, plane, gross, residual)
+    assert q.gross_error_fraction[2, 2] == pytest.approx(0.55)
+    assert q.gross_error_fraction[5, 2] == pytest.approx(0.6)
+    assert q.verdict == "questionable" and q.questionable_frames == [2, 5]
+    assert any(r.startswith("LA1: observations flagged as gross errors above 50 % in frames 2, 5")
+               for r in q.reasons)
+
+
+def test_large_phase_residual_and_missing_residuals():
+    valid, plane, gross, residual = _clean()
+    residual[7, :PER_PLANE] = np.r_[np.full(11, 0.2), np.full(9, 0.0)]
+    q = _assess(valid, plane, gross, residual)
+    assert q.median_phase_residual[7, 0] == pytest.approx(0.2)
+    assert q.verdict == "questionable" and q.questionable_frames == [7]
+    assert q.reasons == ["SA1: median phase residual above 0.10 rad in frame 7 (worst 0.20 rad "
+                         "in frame 7)"]
+    q = _assess(valid, plane, gross, None)
+    assert q.verdict == "good" and np.all(np.isnan(q.median_phase_residual))
+
+
+@pytest.mark.parametrize(
+    ("change", "phrase"),
+    [
+        ("converged", "solver did not converge (500 iterations)"),
+        ("lost", "of all observations after ED are lost"),
+        ("gross", "of the observations after ED are gross errors"),
+        ("frames", "5 of the 8 frames after ED are questionable"),
+    ],
+)
+def test_failed_verdicts(change, phrase):
+    valid, plane, gross, residual = _clean()
+    kwargs = {}
+    if change == "converged":
+        kwargs = {"converged": False, "iterations": 500}
+    elif change == "lost":
+        valid[1:, ::3] = valid[1:, 1::3] = False  # two thirds lost everywhere after ED
+    elif change == "gross":
+        gross[1:, 1::2] = gross[1:, ::3] = True  # two thirds flagged everywhere after ED
+    else:
+        valid[1:6, :18] = False  # SA1 loses 90 % in 5 of 8 frames; overall 19 % lost
+    q = _assess(valid, plane, gross, residual, **kwargs)
+    assert q.verdict == "failed"
+    assert any(phrase in r for r in q.reasons), q.reasons
+
+
+def test_four_of_eight_questionable_frames_do_not_fail():
+    valid, plane, gross, residual = _clean()
+    valid[1:5, :18] = False
+    assert _assess(valid, plane, gross, residual).verdict == "questionable"
+
+
+def test_thresholds_are_adjustable_and_checked():
+    valid, plane, gross, residual = _clean()
+    valid[4, :8] = False  # 40 % of SA1
+    assert _assess(valid, plane, gross, residual).verdict == "good"
+    q = _assess(valid, plane, gross, residual, thresholds=QualityThresholds(lost=0.3))
+    assert q.verdict == "questionable" and q.questionable_frames == [4]
+    for bad in ({"lost": 0.0}, {"gross": 1.0}, {"residual": -1.0}, {"failed_fraction": 2.0}):
+        with pytest.raises(ParameterError):
+            QualityThresholds(**bad)
+
+
+def test_bad_shapes_are_input_errors():
+    valid, plane, gross, residual = _clean()
+    with pytest.raises(InputError, match="residual must be"):
+        _assess(valid, plane, gross, residual[:, :5])
+    with pytest.raises(InputError, match="valid and gross"):
+        _assess(valid, plane, gross[:3], residual)
+    with pytest.raises(InputError, match="plane indices"):
+        _assess(valid, plane + 1, gross, residual)
+
+
+def test_to_dict_layout_is_json(tmp_path):
+    valid, plane, gross, residual = _clean()
+    valid[2, PER_PLANE:] = False  # SA2 has no observed track in frame 2: fraction unknown
+    q = _assess(valid, plane, gross, residual)
+    path = write_summary(tmp_path / "s.json", {"quality": q.to_dict()})
+    d = json.loads(path.read_text())["quality"]
+    assert d["verdict"] == "questionable" and d["questionable_frames"] == [2]
+    assert d["solver"] == {"converged": True, "iterations": 40}
+    assert set(d["per_plane"]) == set(NAMES)
+    sa2 = d["per_plane"]["SA2"]
+    assert sa2["lost_fraction"][2] == 1.0 and sa2["gross_error_fraction"][2] is None
+    assert len(sa2["median_phase_residual_rad"]) == F
+    assert d["thresholds"] == {"lost": 0.75, "gross": 0.5, "residual": 0.1,
+                               "failed_fraction": 0.5}
+
+
+def test_gross_error_flags():
+    outliers = np.zeros((2, 3, 2))
+    outliers[1, 2, 0] = 1e-9
+    residuals = np.zeros((2, 3, 2))
+    residuals[0, 1, 1] = -0.06  # beyond gamma / 2 = 0.05
+    residuals[1, 0, 0] = 0.04
+    l1l2 = gross_error_flags(outliers, residuals, "l1l2", 0.1)
+    assert l1l2.tolist() == [[False, False, False], [False, False, True]]
+    ldm = gross_error_flags(outliers, residuals, "ldm", 0.1)
+    assert ldm.tolist() == [[False, True, False], [False, False, False]]
+
+
+# -- unreliable studies from a small phantom --------------------------------------------------
+
+SMALL = PhantomParameters(image_size=(72, 72), n_frames=8, n_sa=4, supersampling=1)
+FAST = SDMParameters(dense_spacing=None)  # tag points only: the same verdict logic, 3x faster
+
+
+def _shuffled(study, seed=0):
+    """Frames after ED in a seeded random order."""
+    rng = np.random.default_rng(seed)
+    order = np.r_[0, 1 + rng.permutation(study.n_frames - 1)]
+    assert not np.array_equal(order, np.arange(study.n_frames))
+    return replace(study, planes=[replace(p, images=p.images[order]) for p in study.planes])
+
+
+def _untagged_from(study, start):
+    """Tags blurred away from frame ``start`` on (Gaussian of one tag period: tags < 1e-8)."""
+    sigma = 0.7 / 0.1  # tag spacing over pixel size, pixels
+    planes = []
+    for p in study.planes:
+        images = p.images.copy()
+        images[start:] = ndimage.gaussian_filter(images[start:], (0, sigma, sigma))
+        planes.append(replace(p, images=images))
+    return replace(study, planes=planes)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return simulate(SMALL, seed=0)
+
+
+def test_small_phantom_is_good(small):
+    """The control: unchanged, the same study and settings come out good."""
+    assert analyze(small.study, FAST).quality.verdict == "good"
+
+
+def test_shuffled_frames_are_never_good(small):
+    q = analyze(_shuffled(small.study), FAST).quality
+    assert q.verdict != "good"
+    assert q.reasons and q.questionable_frames
+
+
+def test_tags_destroyed_from_mid_systole_fail_and_strict_exits_3(tmp_path, small, capsys):
+    """Through the CLI: outputs written, verdict in summary.json and on stderr, exit 3."""
+    start = max(1, small.es_frame // 2)
+    files = write_phantom(replace(small, study=_untagged_from(small.study, start)),
+                          tmp_path / "study")
+    out = tmp_path / "out"
+    argv = ["run", "--sa", files["sa"], "--labels", files["sa_labels"],
+            "--la", files["la1"], files["la2"], "--la-labels", files["la1_labels"],
+            files["la2_labels"], "--dense-spacing", "none", "--out", out, "--strict"]
+    assert main([str(a) for a in argv]) == 3
+    quality = json.loads((out / "summary.json").read_text())["quality"]
+    assert quality["verdict"] == "failed"
+    assert set(range(start + 1, SMALL.n_frames)) <= set(quality["questionable_frames"])
+    err = capsys.readouterr().err
+    assert "sdm run: quality failed" in err
+    assert all(reason in err for reason in quality["reasons"])
