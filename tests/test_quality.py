@@ -179,7 +179,7 @@ def _shuffled(study, seed=0):
 
 def _untagged_from(study, start):
     """Tags blurred away from frame ``start`` on (Gaussian of one tag period: tags < 1e-8)."""
-    sigma = 0.7 / 0.1  # tag spacing over pixel size, pixels
+    sigma = SMALL.tag_spacing / SMALL.pixel_spacing  # pixels
     planes = []
     for p in study.planes:
         images = p.images.copy()
