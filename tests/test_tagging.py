@@ -462,3 +462,24 @@ def test_phantom_stripe_plane_is_tracked_along_its_normal():
     ok = tracks.valid[1:] & np.isfinite(err)
     assert ok.mean() > 0.8
     assert np.median(err[ok]) < 0.4 and np.percentile(err[ok], 90) < 1.0
+
+
+def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
+    """Tags fading below half their ED depth: |f cos a cos b + 1 - f| has no energy left at the
+    tag frequency; the tracker hands off to (k1 +- k2)/2 and stays on the material."""
+    phantom_mod = pytest.importorskip("sdm_logic.phantom")
+    params = phantom_mod.PhantomParameters(
+        n_sa=1, sa_base_offset=2.1, supersampling=2, slice_samples=3, la_angles_deg=(),
+        tag_model="spamm", tag_fading=0.1, tag_angle_deg=30.0,
+    )
+    ph = phantom_mod.simulate(params, seed=2)
+    plane = ph.study.planes[0]
+    assert np.exp(-ph.motion.frame_times[-1] / params.tag_fading) < 0.35  # deep in the regime
+    tracks = track_plane(plane.images, plane.labels == 2, plane.geometry, dense_spacing=0.3)
+    late = slice(14, None)  # f < 0.5 from frame 12 on
+    truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
+                      for f in range(tracks.n_frames)])[late]
+    err = np.hypot(*(tracks.pixels[late] - truth).transpose(2, 0, 1))
+    ok = tracks.valid[late] & np.isfinite(err)
+    assert ok.mean() > 0.7
+    assert np.median(err[ok]) < 0.5 and np.percentile(err[ok], 90) < 1.2

@@ -33,7 +33,8 @@ from scipy import fft, ndimage
 
 from ..errors import InputError, TrackingError
 
-__all__ = ["TagLattice", "detect_lattice", "MIN_SPACING_PX"]
+__all__ = ["TagLattice", "detect_lattice", "signed_family", "signed_targets", "wrap",
+           "MIN_SPACING_PX"]
 
 MIN_SPACING_PX = 3.0
 """Smallest tag spacing (pixels) a Gabor bank can resolve without aliasing."""
@@ -127,6 +128,62 @@ def canonical(k: np.ndarray) -> np.ndarray:
     s = k[..., 0] + k[..., 1]
     keep = (s > 0) | ((s == 0) & (k[..., 0] > 0))
     return np.where(keep[..., None], k, -k)
+
+
+def signed_family(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Wave vectors of the signed SPAMM pattern of tags ``k`` (D, 2), rad/pixel.
+
+    ``(k_1 + k_2) / 2`` and ``(k_1 - k_2) / 2`` for a grid, ``k / 2`` for
+    stripes: the frequencies of ``f cos(a) cos(b) + (1 - f)`` itself, which
+    carry the tags once ``f < 1/2`` (no zero crossings left, so no energy at
+    ``k``).  Their phases are material like those of ``k``.
+
+    Returns
+    -------
+    s : ndarray of shape (D, 2)
+        The signed family, canonical half plane.
+    a : ndarray of shape (D, D), int
+        ``s = a k / 2``: the phases of ``s`` are ``a phi / 2`` of the phases
+        ``phi`` of ``k``, up to a multiple of pi (the sign a magnitude image
+        hides).
+    """
+    k = np.asarray(k, float)
+    s = canonical(k / 2) if len(k) == 1 else canonical(
+        np.array([(k[0] + k[1]) / 2, (k[0] - k[1]) / 2]))
+    a = np.rint(2 * s @ np.linalg.pinv(k)).astype(int)
+    return s, a
+
+
+def signed_targets(phi: np.ndarray, a: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """Signed-family phases of points from their tag phases and one measurement.
+
+    Parameters
+    ----------
+    phi : ndarray of shape (N, D)
+        The points' (ED) phases in the tag family, rad.
+    a : ndarray of shape (D, D), int
+        From :func:`signed_family`.
+    measured : ndarray of shape (N, D)
+        Their signed-family phases measured once (any frame, at the points'
+        tracked positions), rad; only needs to be right to within pi/2.
+
+    Returns
+    -------
+    ndarray of shape (N, D)
+        ``a phi / 2`` plus a global offset (the circular mean, modulo pi, of
+        the differences to the measurement) plus pi where the measurement says
+        so: exact to the precision of ``phi``, not of the measurement.
+    """
+    pred = phi @ a.T / 2
+    delta = np.angle(np.mean(np.exp(2j * (measured - pred)), axis=0)) / 2
+    base = pred + delta
+    flip = np.abs(wrap(measured - base)) > np.pi / 2
+    return wrap(base + np.pi * flip)
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """Wrap angles (rad) to ``[-pi, pi)``."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def _spectrum(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

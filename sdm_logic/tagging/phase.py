@@ -20,14 +20,9 @@ import numpy as np
 from scipy import fft
 
 from ..errors import InputError, ParameterError, TrackingError
-from .lattice import MIN_SPACING_PX, detect_lattice
+from .lattice import MIN_SPACING_PX, detect_lattice, wrap
 
 __all__ = ["PhaseMap", "estimate_tag_wavevectors", "gabor_bank", "phase_maps", "wrap"]
-
-def wrap(angle: np.ndarray) -> np.ndarray:
-    """Wrap angles (rad) to ``[-pi, pi)``."""
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
-
 
 @dataclass
 class PhaseMap:

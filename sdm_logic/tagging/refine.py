@@ -29,7 +29,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .harp import limit_steps
-from .phase import wrap
+from .lattice import signed_targets, wrap
 
 __all__ = ["DenseRefiner", "LocalTagFit", "dense_grid", "local_gradients", "refine_points"]
 
@@ -285,6 +285,29 @@ class DenseRefiner:
         self.nbr[~self.use] = 0
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
+
+    def hand_off(
+        self, nominal: np.ndarray, a: np.ndarray, image: np.ndarray, certainty: np.ndarray,
+        positions: np.ndarray,
+    ) -> None:
+        """Continue on another family of the tag lattice from the current frame on.
+
+        The new family's ED wave vectors are ``nominal = a k / 2`` (2, 2) of the
+        current ones (:func:`~sdm_logic.tagging.lattice.signed_family`); the
+        points' targets follow from their ED targets, with the sign resolved by
+        the new family's phases fitted at ``positions`` (N, 2) in ``image``.
+        """
+        old_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
+        self.nominal = np.asarray(nominal, float)
+        grad = local_gradients(self.points, positions, self.nbr, self.use)
+        sane = np.all(np.isfinite(grad), axis=(1, 2)) & (np.abs(np.linalg.det(grad)) > 0.1)
+        inv = np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
+        self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))
+        self.k = self.k0 @ inv
+        measured, _, support = self.fit(image, certainty, positions, self.k)
+        self.target = signed_targets(self.target, a, measured)
+        self.ok = self.ok & support & sane
+        self.max_jump *= float(np.mean(2 * np.pi / np.hypot(*self.nominal.T))) / old_spacing
 
     def step(
         self, image: np.ndarray, certainty: np.ndarray, robust: np.ndarray

@@ -29,7 +29,7 @@ from ..errors import CancelledError, GeometryError, InputError, ParameterError, 
 from ..imageio import CineStudy, PlaneGeometry
 from .geometry import TagOptions, TagSpec, plane_lattice, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
-from .lattice import TagLattice
+from .lattice import TagLattice, signed_family, signed_targets
 from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
@@ -39,6 +39,9 @@ __all__ = ["ControlTracks", "track_plane", "track_study"]
 _CONVERGED = 0.35  # rad: largest phase residual of a found point
 _NEIGHBORS = 12
 _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
+_HANDOFF_CHECK = 0.9  # look for the signed SPAMM family every frame below this x ED tag SNR
+_HANDOFF_SNR = 6.0  # least tag SNR of the signed family at the hand-off
+_HANDOFF_RATIO = 1.0  # ... and at least the tag family's SNR
 
 
 def _validate(images, mask, name) -> tuple[np.ndarray, np.ndarray]:
@@ -186,14 +189,20 @@ class _PlaneTracker:
         self.crop, self.shape = crop, imgs.shape
         cm = m[crop]
         self.cm = cm
-        banks = [gabor_bank(kd, **opt.banks) for kd in k]
-        # the certainty keeps motion_px + 2 pixels from the crop edges: no wrap-around padding
-        exact = opt.masked and 2 * (self.motion_px + 2) >= 3 * opt.sigma * self.spacing
-        self.filt = GaborFilter(cm.shape, banks, opt.sigma * self.spacing,
-                                pad=0 if exact else None)
+        self.filt = self._filter(k)
         self.frames = imgs[:, crop[0], crop[1]]
         self.dense = np.argwhere(cm)[:, ::-1].astype(float)
+        self.handoff: int | None = None  # frame from which the signed family is tracked
         self._setup_ed()
+
+    def _filter(self, k: np.ndarray) -> GaborFilter:
+        """The Gabor bank of tag sets ``k`` (D, 2) on the crop."""
+        opt = self.opt
+        spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
+        banks = [gabor_bank(kd, **opt.banks) for kd in k]
+        # the certainty keeps motion_px + 2 pixels from the crop edges: no wrap-around padding
+        exact = opt.masked and 2 * (self.motion_px + 2) >= 3 * opt.sigma * spacing
+        return GaborFilter(self.cm.shape, banks, opt.sigma * spacing, pad=0 if exact else None)
 
     # ------------------------------------------------------------------ ED
     def _setup_ed(self) -> None:
@@ -241,6 +250,8 @@ class _PlaneTracker:
         self.conf[0] = np.clip(np.min(amp_c / self.amp_ref, axis=1), 0, 1)
         noise = self._noise(0, ed_cert)
         self.snr[0] = np.min(amp_c, axis=1) / _sample(noise, self.xc[0])
+        self.snr_dense = [np.median(np.min(field.sample(dense)[2], axis=1)
+                                    / _sample(noise, dense))]
         if np.median(self.snr[0]) < opt.min_tag_snr:
             raise TrackingError(
                 f"{self.name}: the ED myocardium shows no tag contrast (median tag amplitude "
@@ -282,6 +293,43 @@ class _PlaneTracker:
         snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
         snr_c = np.min(amp, axis=1) / _sample(noise, self.xc[t])
         self.snr[t] = np.minimum(snr_c, np.median(snr_d[self.nbr_s], axis=1))
+        self.snr_dense.append(float(np.median(snr_d)))
+        faded = self.snr_dense[-1] < _HANDOFF_CHECK * self.snr_dense[0]
+        if self.handoff is None and (faded or t % 3 == 0) and t + 1 < len(self.frames):
+            self._try_hand_off(t)
+
+    def _try_hand_off(self, t: int) -> None:
+        """Track the signed SPAMM family from frame ``t + 1`` on once it carries the tags.
+
+        Magnitude 1-1 SPAMM ``|f cos a cos b + (1 - f)|`` has energy at the tag
+        wave vectors only while ``f > 1/2``, and its tag phase is biased by the
+        offset ``1 - f`` before that (the dark lines move off the tag
+        centres); the signed pattern's own family
+        (:func:`~sdm_logic.tagging.lattice.signed_family`) is unbiased and grows
+        as the tags fade.  Once its tag SNR over the tracked myocardium is
+        ``_HANDOFF_SNR`` and the tag family's, every point's target in it
+        is derived from its ED tag phases (the measurement in frame ``t`` only
+        resolves the sign a magnitude image hides), so no tracking error is
+        carried over.
+        """
+        opt, cm, xd = self.opt, self.cm, self.xd
+        k, a = signed_family(self.k)
+        filt = self._filter(k)
+        cert = _certainty(xd[t], cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
+        field = PhaseField(filt(self.frames[t], cert))
+        noise = filt.noise_amplitude(_noise_sigma(self.frames[t]), cert)
+        snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
+        if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
+            return
+        self.handoff, self.k, self.filt = t, k, filt
+        self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
+        n_tag = self.n_tag
+        self.tgt_d = signed_targets(self.tgt_d, a, field.sample(xd[t])[0])
+        self.tgt_c = signed_targets(self.tgt_c, a, field.sample(self.xc[t, :n_tag])[0])
+        self.amp_ref = np.median(field.sample(self.xc[t, :n_tag])[2], axis=0)
+        if self.refiner is not None:
+            self.refiner.hand_off(k, a, self.frames[t], _certainty(xd[t], cm.shape, _REACH),
+                                  self.xc[t])
 
     def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
         """Noise amplitude of the Gabor responses of frame ``t``: a map under a certainty."""
