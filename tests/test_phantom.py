@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -624,7 +625,9 @@ def test_preset_flag_of_the_cli(tmp_path, monkeypatch):
     import sdm_logic.demo as demo_mod
 
     calls = []
-    monkeypatch.setattr(demo_mod, "run_demo", lambda out, **kw: calls.append(kw) or {"table": {}})
+    verdict = SimpleNamespace(verdict="good", reasons=[])  # run_demo's result carries one
+    monkeypatch.setattr(demo_mod, "run_demo",
+                        lambda out, **kw: calls.append(kw) or {"table": {}, "quality": verdict})
     assert cli.main(["demo", "--preset", "human", "--out", str(tmp_path / "d")]) == 0
     assert cli.main(["demo", "--out", str(tmp_path / "d")]) == 0
     assert [c["preset"] for c in calls] == ["human", "mouse"]
