@@ -15,6 +15,7 @@ from sdm_logic.phantom import PhantomParameters, simulate, write_phantom
 from sdm_logic.pipeline import SDMParameters, analyze
 from sdm_logic.quality import QualityThresholds, assess, gross_error_flags
 from sdm_logic.report import write_summary
+from sdm_logic.tagging import ControlTracks
 
 NAMES = ["SA1", "SA2", "LA1"]
 F, PER_PLANE = 9, 20
@@ -161,6 +162,18 @@ def test_gross_error_flags():
     assert l1l2.tolist() == [[False, False, False], [False, False, True]]
     ldm = gross_error_flags(outliers, residuals, "ldm", 0.1)
     assert ldm.tolist() == [[False, True, False], [False, False, False]]
+
+
+def test_concatenate_keeps_residuals_only_when_every_part_has_them():
+    def part(m, residual):
+        z = np.zeros((2, m))
+        return ControlTracks(np.zeros((m, 3)), np.zeros((2, m, 3)), np.zeros((m, 3, 2)),
+                             z > 0, z, np.zeros(m, int), np.zeros(m, int), np.zeros((2, m, 2)),
+                             residual=z + residual if residual is not None else None)
+
+    both = ControlTracks.concatenate([part(2, 0.1), part(3, 0.2)])
+    assert both.residual.tolist() == [[0.1, 0.1, 0.2, 0.2, 0.2]] * 2
+    assert ControlTracks.concatenate([part(2, 0.1), part(3, None)]).residual is None
 
 
 # -- unreliable studies from a small phantom --------------------------------------------------

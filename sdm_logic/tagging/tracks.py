@@ -42,10 +42,10 @@ class ControlTracks:
     pixels : ndarray of shape (F, m, 2)
         Tracked positions as continuous ``(i, j)`` indices of the point's plane.
     residual : ndarray of shape (F, m) or None
-        Phase residual of the tracked position against the point's ED phase
-        pair, rad (the largest of the two tag directions' wrapped phase
-        differences; 0 at ED, inf where no phase match was found); None when
-        the tracker did not record it.
+        Phase residual of the point's phase search in each frame against its ED
+        phase pair, rad (the larger of the two tag directions' wrapped phase
+        differences, before temporal smoothing; 0 at ED, inf where no phase
+        match was found); None when the tracker did not record it.
     """
 
     ed_positions: np.ndarray
