@@ -35,6 +35,8 @@ __all__ = [
     "write_labels",
     "load_study",
     "check_whole",
+    "planes_from_grid",
+    "segment_labels",
 ]
 
 MYOCARDIUM = 2
@@ -209,10 +211,10 @@ def _read_image(path: str | Path) -> sitk.Image:
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: file or folder does not exist")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; give an image file (NIfTI, NRRD, MHA)")
     check_whole(path)
     try:
-        if path.is_dir():
-            return _read_dicom_series(path)
         return sitk.ReadImage(str(path))
     except RuntimeError as exc:  # SimpleITK raises RuntimeError on unreadable files
         first = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
@@ -244,56 +246,6 @@ def check_whole(path: str | Path, *, chunk: int = 1 << 22) -> None:
         ) from None
 
 
-def _read_dicom_series(folder: Path) -> sitk.Image:
-    """Read a DICOM cine folder as a 4D image (x, y, slice, time).
-
-    Files are grouped by slice position (along the slice normal) and ordered by
-    trigger time within each position.
-    """
-    reader = sitk.ImageFileReader()
-    entries = []
-    for f in sorted(folder.iterdir()):
-        if not f.is_file():
-            continue
-        reader.SetFileName(str(f))
-        try:
-            reader.ReadImageInformation()
-        except RuntimeError:
-            continue
-        keys = set(reader.GetMetaDataKeys())
-        trigger = float(reader.GetMetaData("0018|1060")) if "0018|1060" in keys else 0.0
-        entries.append((f, np.array(reader.GetOrigin()), trigger))
-    if not entries:
-        raise InputError(f"{folder}: no readable DICOM files in this folder")
-    first = sitk.ReadImage(str(entries[0][0]))
-    normal = np.array(first.GetDirection()).reshape(3, 3)[:, 2]
-    positions = np.round([float(o @ normal) for _, o, _ in entries], 3)
-    slices = sorted(set(positions))
-    by_slice = [
-        sorted((e for e, p in zip(entries, positions, strict=True) if p == pos), key=lambda e: e[2])
-        for pos in slices
-    ]
-    counts = {len(g) for g in by_slice}
-    if len(counts) != 1:
-        raise InputError(f"{folder}: slice positions have different numbers of frames {counts}")
-    # (t, slice, y, x) array; geometry from the most basal-first slice
-    arr = np.stack(
-        [[sitk.GetArrayFromImage(sitk.ReadImage(str(e[0])))[0] for e in g] for g in by_slice],
-        axis=1,
-    )
-    img = sitk.GetImageFromArray(arr.astype(np.float32), isVector=False)
-    lowest = by_slice[0][0]
-    dz = (slices[1] - slices[0]) if len(slices) > 1 else first.GetSpacing()[2]
-    triggers = [e[2] for e in by_slice[0]]
-    dt = float(np.median(np.diff(triggers))) / 1000.0 if len(triggers) > 1 else 1.0
-    direction = np.eye(4)
-    direction[:3, :3] = np.array(first.GetDirection()).reshape(3, 3)
-    img.SetOrigin(tuple(lowest[1]) + (0.0,))
-    img.SetSpacing(first.GetSpacing()[:2] + (float(dz), dt if dt > 0 else 1.0))
-    img.SetDirection(tuple(direction.ravel()))
-    return img
-
-
 def _spatial_geometry(
     img: sitk.Image, path: str | Path
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -301,46 +253,49 @@ def _spatial_geometry(
     direction = np.array(img.GetDirection()).reshape(dim, dim)[:3, :3]
     origin = np.array(img.GetOrigin())[:3]
     spacing = np.array(img.GetSpacing())[:3]
+    if not (np.all(np.isfinite(direction)) and np.all(np.isfinite(origin))):
+        raise GeometryError(f"{path}: the origin or direction holds NaN or inf; fix the header")
     if not np.allclose(direction.T @ direction, np.eye(3), atol=1e-4):
         raise GeometryError(f"{path}: the spatial direction matrix is not orthonormal")
+    if not np.all(np.isfinite(spacing) & (spacing > 0)):
+        raise GeometryError(f"{path}: voxel spacing {spacing.tolist()} must be positive (mm)")
     return origin, direction, spacing
 
 
-def read_stack(
-    path: str | Path, *, kind: str = "SA", thickness: float | None = None, name: str | None = None
-) -> tuple[list[CinePlane], np.ndarray]:
-    """Read a cine stack (4D image ``x, y, slice, time``) into planes.
+def planes_from_grid(
+    arr: np.ndarray,
+    origin: np.ndarray,
+    direction: np.ndarray,
+    spacing: np.ndarray,
+    *,
+    kind: str = "SA",
+    name: str | None = None,
+    thickness: float | None = None,
+) -> list[CinePlane]:
+    """Split a regular 2D+t stack into planes.
 
     Parameters
     ----------
-    path : str or Path
-        NIfTI, NRRD or MHA 4D file, or a DICOM folder.
+    arr : ndarray of shape (F, S, rows, cols)
+        Images per frame and slice.
+    origin : ndarray of shape (3,)
+        Centre of the first pixel of slice 0, mm LPS.
+    direction : ndarray of shape (3, 3)
+        Columns: the ``i`` axis, the ``j`` axis and the slice normal.
+    spacing : ndarray of shape (3,)
+        Pixel size along ``i`` and ``j`` and the slice spacing along the normal, mm.
     kind : {"SA", "LA"}
         Plane kind given to every slice.
-    thickness : float, optional
-        Slice thickness in mm; defaults to the slice spacing.
     name : str, optional
-        Prefix of plane names; defaults to ``kind``.
+        Prefix of plane names (``SA0, SA1, ...``; a single slice is named ``name``).
+    thickness : float, optional
+        Slice thickness, mm; defaults to the slice spacing.
 
     Returns
     -------
     planes : list of CinePlane
-        One plane per slice, in file order, without labels.
-    frame_times : ndarray of shape (F,)
-        Frame times, s (from the 4th spacing; 1 s per frame when it is missing).
+        One plane per slice, without labels.
     """
-    img = _read_image(path)
-    if img.GetDimension() != 4:
-        raise InputError(
-            f"{path}: a cine stack must be a 4D image (x, y, slice, time), got a "
-            f"{img.GetDimension()}D image; write each frame as a volume of a 4D file"
-        )
-    origin, direction, spacing = _spatial_geometry(img, path)
-    arr = sitk.GetArrayFromImage(img).astype(np.float32)  # (t, slice, y, x)
-    if arr.shape[0] < 2:
-        raise InputError(f"{path}: a cine needs at least 2 frames, got {arr.shape[0]}")
-    dt = float(img.GetSpacing()[3])
-    frame_times = np.arange(arr.shape[0]) * dt
     prefix = name or kind
     planes = []
     for k in range(arr.shape[1]):
@@ -352,26 +307,105 @@ def read_stack(
         )
         label = f"{prefix}{k}" if arr.shape[1] > 1 else prefix
         planes.append(CinePlane(arr[:, k], geo, None, kind, label))
-    return planes, frame_times
+    return planes
 
 
-def read_labels(path: str | Path, planes: list[CinePlane]) -> None:
+def read_stack(
+    path: str | Path,
+    *,
+    kind: str = "SA",
+    thickness: float | None = None,
+    name: str | None = None,
+    sa_series: tuple[str, ...] | None = None,
+) -> tuple[list[CinePlane], np.ndarray]:
+    """Read a cine stack (4D image ``x, y, slice, time``) into planes.
+
+    Parameters
+    ----------
+    path : str or Path
+        NIfTI, NRRD or MHA 4D file, or a DICOM study folder (its SA stack,
+        :mod:`sdm_logic.dicom`; for LA views of a folder see :func:`load_study`).
+    kind : {"SA", "LA"}
+        Plane kind given to every slice.
+    thickness : float, optional
+        Slice thickness in mm; defaults to the slice spacing (a DICOM stack:
+        its ``SliceThickness``).
+    name : str, optional
+        Prefix of plane names; defaults to ``kind``.
+    sa_series : tuple of str, optional
+        A DICOM folder: UIDs or numbers of the series forming the SA stack.
+
+    Returns
+    -------
+    planes : list of CinePlane
+        One plane per slice, in file order (DICOM: along the normal), without labels.
+    frame_times : ndarray of shape (F,)
+        Frame times, s (from the 4th spacing, 1 s per frame when it is missing;
+        DICOM: the trigger times).
+    """
+    if Path(path).is_dir():
+        from .dicom import find_study, read_sa
+
+        planes, times = read_sa(find_study(path, sa_series=sa_series))
+        for p in planes:
+            p.kind = kind
+        return planes, times
+    img = _read_image(path)
+    if img.GetDimension() != 4 or img.GetNumberOfComponentsPerPixel() != 1:
+        raise InputError(
+            f"{path}: a cine stack must be a 4D scalar image (x, y, slice, time), got a "
+            f"{img.GetDimension()}D image; write each frame as a volume of a 4D file"
+        )
+    origin, direction, spacing = _spatial_geometry(img, path)
+    arr = sitk.GetArrayFromImage(img).astype(np.float32)  # (t, slice, y, x)
+    if arr.shape[0] < 2:
+        raise InputError(f"{path}: a cine needs at least 2 frames, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{path}: the images contain NaN or inf values")
+    dt = float(img.GetSpacing()[3])
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError(f"{path}: frame interval (4th spacing) {dt} must be positive (s)")
+    frame_times = np.arange(arr.shape[0]) * dt
+    return planes_from_grid(arr, origin, direction, spacing, kind=kind, name=name,
+                            thickness=thickness), frame_times
+
+
+def read_labels(
+    path: str | Path,
+    planes: list[CinePlane],
+    *,
+    myocardium_label: int = MYOCARDIUM,
+    blood_pool_label: int = BLOOD_POOL,
+) -> None:
     """Read a 3D label map on the grid of ``planes`` and attach it to them in place.
+
+    A NIfTI, NRRD or MHA label map is used as it is.  A 3D Slicer segmentation
+    (``.seg.nrrd``) is converted to the study's labels: the myocardium segment
+    (:func:`segment_labels`) becomes ``myocardium_label``, the blood-pool
+    segment ``blood_pool_label``, everything else 0.
 
     Raises
     ------
     GeometryError
         If the label map's grid (size, origin, spacing, direction) differs from the planes'.
+    InputError
+        If the file is unreadable, not 3D, or holds non-integer or out-of-range labels.
     """
     img = _read_image(path)
-    if img.GetDimension() == 4:
-        img = img[:, :, :, 0]
-    if img.GetDimension() != 3:
-        raise InputError(f"{path}: a label map must be a 3D image, got {img.GetDimension()}D")
+    if str(path).lower().endswith(".seg.nrrd"):
+        arr = segment_labels(img, path, myocardium_label, blood_pool_label)
+    else:
+        if img.GetDimension() == 4:
+            img = img[:, :, :, 0]
+        if img.GetDimension() != 3 or img.GetNumberOfComponentsPerPixel() != 1:
+            raise InputError(f"{path}: a label map must be a 3D scalar image, got "
+                             f"{img.GetDimension()}D")
+        arr = sitk.GetArrayFromImage(img)
     origin, direction, spacing = _spatial_geometry(img, path)
-    arr = sitk.GetArrayFromImage(img)
-    if not np.allclose(arr, np.round(arr)):
+    if not (np.all(np.isfinite(arr)) and np.allclose(arr, np.round(arr))):
         raise InputError(f"{path}: a label map must hold integer labels")
+    if arr.size and (arr.min() < 0 or arr.max() > np.iinfo(np.int16).max):
+        raise InputError(f"{path}: labels must lie in [0, 32767], found {arr.min()}..{arr.max()}")
     g = planes[0].geometry
     if (
         arr.shape[0] != len(planes)
@@ -388,6 +422,74 @@ def read_labels(path: str | Path, planes: list[CinePlane]) -> None:
         )
     for k, p in enumerate(planes):
         p.labels = arr[k].astype(np.int16)
+
+
+def _segments(img: sitk.Image) -> list[dict[str, str]]:
+    """Segment fields of a ``.seg.nrrd`` header: ``Name``, ``LabelValue``, ``Layer``."""
+    keys = set(img.GetMetaDataKeys())
+    out, k = [], 0
+    while f"Segment{k}_Name" in keys or f"Segment{k}_LabelValue" in keys:
+        out.append({f: img.GetMetaData(f"Segment{k}_{f}") for f in ("Name", "LabelValue", "Layer")
+                    if f"Segment{k}_{f}" in keys})
+        k += 1
+    return out
+
+
+def _find_segment(segs: list[dict], words: tuple[str, ...], value: int, path, what: str) -> dict:
+    named = [s for s in segs if any(w in s.get("Name", "").lower() for w in words)]
+    if len(named) > 1:
+        named = [s for s in named if s.get("LabelValue", "").strip() == str(value)]
+    if len(named) == 1:
+        return named[0]
+    by_value = [s for s in segs if s.get("LabelValue", "").strip() == str(value)]
+    if len(by_value) == 1 and not named:
+        return by_value[0]
+    names = [s.get("Name", "?") for s in segs]
+    raise InputError(f"{path}: cannot tell the {what} segment among {names}; name it "
+                     f"'{what}' or give its label value (--myocardium-label)")
+
+
+def segment_labels(
+    img: sitk.Image, path: str | Path, myocardium_label: int, blood_pool_label: int
+) -> np.ndarray:
+    """Label array ``(slices, rows, cols)`` of a 3D Slicer ``.seg.nrrd`` segmentation.
+
+    The myocardium segment is the one whose ``SegmentN_Name`` contains
+    ``myo`` (any case: "Myocardium", "LV myocardium"), else the one whose
+    ``SegmentN_LabelValue`` equals ``myocardium_label``; the blood pool the one
+    named with ``blood``, ``cavity`` or ``pool``, else the one of value
+    ``blood_pool_label`` (optional).  ``SegmentN_Layer`` selects the component
+    of a multi-layer file.  The result holds ``myocardium_label`` and
+    ``blood_pool_label``, 0 elsewhere.
+    """
+    segs = _segments(img)
+    if not segs:
+        raise InputError(f"{path}: no Segment0_Name / Segment0_LabelValue fields; "
+                         "not a 3D Slicer segmentation")
+    myo = _find_segment(segs, ("myo",), myocardium_label, path, "myocardium")
+    try:
+        blood = _find_segment([s for s in segs if s is not myo], ("blood", "cavity", "pool"),
+                              blood_pool_label, path, "blood pool")
+    except InputError:
+        blood = None
+    if img.GetDimension() != 3:
+        raise InputError(f"{path}: a segmentation must be 3D, got {img.GetDimension()}D")
+    data = sitk.GetArrayFromImage(img)
+    data = data[..., None] if data.ndim == 3 else data  # (z, y, x, layers)
+    out = np.zeros(data.shape[:3], np.int32)
+    for seg, value in ((blood, blood_pool_label), (myo, myocardium_label)):
+        if seg is None:
+            continue
+        try:
+            layer, stored = int(seg.get("Layer", "0")), int(seg.get("LabelValue", "1"))
+        except ValueError:
+            raise InputError(f"{path}: segment {seg.get('Name')}: malformed Layer or "
+                             "LabelValue") from None
+        if not 0 <= layer < data.shape[3]:
+            raise InputError(f"{path}: segment {seg.get('Name')} in layer {layer} of "
+                             f"{data.shape[3]}")
+        out[data[..., layer] == stored] = value
+    return out
 
 
 def _slice_spacing(planes: list[CinePlane]) -> float:
@@ -436,6 +538,23 @@ def write_labels(path: str | Path, planes: list[CinePlane]) -> None:
     sitk.WriteImage(img, str(path), useCompression=True)
 
 
+def _la_inputs(path: str | Path, n_before: int, frame_times: np.ndarray) -> list[list[CinePlane]]:
+    """LA planes of one ``--la`` entry: a 4D file, or every LA view of a DICOM folder."""
+    if Path(path).is_dir():
+        from .dicom import find_study, read_la_views
+
+        views = read_la_views(find_study(path), frame_times)
+        if not views:
+            raise InputError(f"{path}: no tagged long-axis cine series in this DICOM folder")
+        for k, planes in enumerate(views, start=n_before + 1):
+            planes[0].name = f"LA{k}"
+        return views
+    planes, times = read_stack(path, kind="LA", name=f"LA{n_before + 1}")
+    if len(times) != len(frame_times):
+        raise InputError(f"{path}: {len(times)} frames but the SA stack has {len(frame_times)}")
+    return [planes]
+
+
 def load_study(
     sa: str | Path,
     labels: str | Path,
@@ -444,49 +563,57 @@ def load_study(
     la_labels: tuple[str | Path, ...] = (),
     rv_insertion: np.ndarray | None = None,
     name: str | None = None,
+    sa_series: tuple[str, ...] | None = None,
+    myocardium_label: int = MYOCARDIUM,
 ) -> CineStudy:
     """Read a cine study from files: an SA stack, optional LA planes, and ED label maps.
 
     Parameters
     ----------
     sa : path
-        Short-axis stack, 4D (x, y, slice, time): NIfTI, NRRD, MHA or a DICOM folder.
+        Short-axis stack, 4D (x, y, slice, time): NIfTI, NRRD, MHA or a DICOM study folder.
     labels : path
-        ED label map on the SA grid (3D).
+        ED label map on the SA grid (3D NIfTI, NRRD, MHA or a Slicer ``.seg.nrrd``).
     la, la_labels : sequences of paths
-        Long-axis planes (4D, one slice each) and their ED label maps, same order.
+        Long-axis planes (4D, one slice each, or DICOM folders contributing every
+        LA view they hold, :func:`sdm_logic.dicom.read_la_views`) and one ED label
+        map per LA plane, same order.
     rv_insertion : ndarray of shape (3,), optional
         Anterior RV insertion point, mm LPS.
     name : str, optional
         Study name (default: the SA file name).
+    sa_series : tuple of str, optional
+        DICOM folder: UIDs or numbers of the series forming the SA stack.
+    myocardium_label : int, default MYOCARDIUM
+        Label value of the LV myocardium in the label maps.
 
     Raises
     ------
     InputError, GeometryError
         Naming the file and the problem.
     """
-    if len(la) != len(la_labels):
+    planes, frame_times = read_stack(sa, kind="SA", sa_series=sa_series)
+    read_labels(labels, planes, myocardium_label=myocardium_label)
+    if not any(np.any(p.labels == myocardium_label) for p in planes):
         raise InputError(
-            f"{len(la)} long-axis images but {len(la_labels)} long-axis label maps; "
+            f"{labels}: no myocardium (label {myocardium_label}) in the ED label map; label the "
+            f"LV myocardium {MYOCARDIUM} and the blood pool {BLOOD_POOL} (ACDC convention) or "
+            "give the myocardium's label value (--myocardium-label)"
+        )
+    views: list[list[CinePlane]] = []
+    for path in la:
+        views.extend(_la_inputs(path, len(views), frame_times))
+    if len(views) != len(la_labels):
+        raise InputError(
+            f"{len(views)} long-axis planes but {len(la_labels)} long-axis label maps; "
             "give one label map per long-axis plane, in the same order"
         )
-    planes, frame_times = read_stack(sa, kind="SA")
-    read_labels(labels, planes)
-    if not any(np.any(p.labels == MYOCARDIUM) for p in planes):
-        raise InputError(
-            f"{labels}: no myocardium (label {MYOCARDIUM}) in the ED label map; label the LV "
-            f"myocardium {MYOCARDIUM} and the blood pool {BLOOD_POOL} (ACDC convention)"
-        )
-    for k, (img, lab) in enumerate(zip(la, la_labels, strict=True), start=1):
-        la_planes, la_times = read_stack(img, kind="LA", name=f"LA{k}")
-        if len(la_times) != len(frame_times):
-            raise InputError(
-                f"{img}: {len(la_times)} frames but the SA stack {sa} has {len(frame_times)}"
-            )
-        read_labels(lab, la_planes)
+    for la_planes, lab in zip(views, la_labels, strict=True):
+        read_labels(lab, la_planes, myocardium_label=myocardium_label)
         planes.extend(la_planes)
     if rv_insertion is not None:
         rv_insertion = np.asarray(rv_insertion, float).reshape(3)
     return CineStudy(
-        planes, frame_times, rv_insertion=rv_insertion, name=name or Path(sa).name.split(".")[0]
+        planes, frame_times, rv_insertion=rv_insertion, myocardium_label=myocardium_label,
+        name=name or Path(sa).name.split(".")[0],
     )
