@@ -1,4 +1,4 @@
-"""Command-line interface: ``sdm demo | run | phantom | validate | batch``.
+"""Command-line interface: ``sdm demo | run | phantom | dicom | validate | batch``.
 
 Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in
 :func:`build_parser`.  Bad input raises :class:`~sdm_logic.errors.SDMError`,
@@ -31,18 +31,29 @@ def build_parser() -> argparse.ArgumentParser:
     ph.add_argument("--cohort", type=int, metavar="N", help="write N studies + cohort.csv")
     ph.add_argument("--infarct-fraction", type=float, default=None, metavar="F",
                     help="with --cohort: fraction of infarct studies (default 0.5)")
+    ph.add_argument("--dicom", action="store_true",
+                    help="also write the study as DICOM: dicom/ (MR Image) and dicom_enhanced/")
     ph.set_defaults(func=_cmd_phantom)
 
     run = sub.add_parser("run", help="analyse a tagged cine study from files")
-    run.add_argument("--sa", required=True, help="short-axis 4D image or DICOM folder")
-    run.add_argument("--labels", required=True, help="ED label map on the SA grid")
-    run.add_argument("--la", nargs="+", default=[], help="long-axis 4D images")
+    run.add_argument("--sa", required=True, help="short-axis 4D image or DICOM study folder")
+    run.add_argument("--labels", required=True, help="ED label map on the SA grid (.seg.nrrd too)")
+    run.add_argument("--la", nargs="+", default=[], help="long-axis 4D images or DICOM folders")
     run.add_argument("--la-labels", nargs="+", default=[], help="ED label maps of --la")
     run.add_argument("--rv-insertion", help="anterior RV insertion point x,y,z (mm, LPS)")
     run.add_argument("--out", required=True, help="new or empty output folder")
     _solver_options(run)
+    _study_options(run)
     run.add_argument("--force", action="store_true", help="replace a non-empty --out")
     run.set_defaults(func=_cmd_run)
+
+    dcm = sub.add_parser("dicom", help="list the series of a DICOM study folder, write its inputs")
+    dcm.add_argument("folder", help="DICOM study folder (searched at any depth)")
+    dcm.add_argument("--out", help="write sa.nii.gz, la1.nii.gz, ... and series.json here")
+    dcm.add_argument("--sa-series", metavar="UID|N[,...]",
+                     help="series forming the SA stack (default: the tagged SA series)")
+    dcm.add_argument("--force", action="store_true", help="replace a non-empty --out")
+    dcm.set_defaults(func=_cmd_dicom)
 
     demo = sub.add_parser("demo", help="the whole system on the built-in phantom")
     demo.add_argument("--out", default="sdm-demo", help="output folder (default sdm-demo)")
@@ -80,6 +91,34 @@ def _solver_options(p: argparse.ArgumentParser) -> None:
         "--dense-spacing", default=argparse.SUPPRESS, metavar="MM|none",
         help="grid step of the dense pixel tracks, mm (default 0.3; none = tag points only)",
     )
+
+
+def _study_options(p: argparse.ArgumentParser) -> None:
+    """``sdm run`` options of the input study: DICOM series choice and label values."""
+    p.add_argument("--sa-series", metavar="UID|N[,...]",
+                   help="DICOM --sa folder: series forming the SA stack (see sdm dicom)")
+    p.add_argument("--myocardium-label", type=int, default=None, metavar="N",
+                   help="label value of the LV myocardium in the label maps (default 2)")
+
+
+def _series_keys(text: str | None) -> tuple[str, ...] | None:
+    """``--sa-series``: comma-separated series UIDs or numbers."""
+    if text is None:
+        return None
+    keys = tuple(k.strip() for k in text.split(",") if k.strip())
+    if not keys:
+        from .errors import ParameterError
+
+        raise ParameterError(f"--sa-series: expected UID|number[,...], got {text!r}")
+    return keys
+
+
+def _study_kwargs(args: argparse.Namespace) -> dict:
+    """Keyword arguments of ``load_study`` from the study options."""
+    from .imageio import MYOCARDIUM
+
+    label = MYOCARDIUM if args.myocardium_label is None else args.myocardium_label
+    return {"sa_series": _series_keys(args.sa_series), "myocardium_label": label}
 
 
 def _dense_spacing(text: str) -> float | None:
@@ -142,7 +181,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     with atomic_output_dir(args.out, force=args.force) as tmp:
         study = load_study(
             args.sa, args.labels, la=tuple(args.la), la_labels=tuple(args.la_labels),
-            rv_insertion=rv,
+            rv_insertion=rv, **_study_kwargs(args),
         )
         if not study.la_planes:
             print("sdm run: no --la planes: through-plane motion is only inferred", file=sys.stderr)
@@ -154,6 +193,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
         finally:
             bar.close()
     print(f"sdm run: wrote {args.out}")
+    return 0
+
+
+def _cmd_dicom(args: argparse.Namespace) -> int:
+    """``sdm dicom``: the series of a study folder; with ``--out`` the analysis inputs."""
+    from pathlib import Path
+
+    from .dicom import find_study, series_table, write_inputs
+    from .vtkio import atomic_output_dir
+
+    study = find_study(args.folder, sa_series=_series_keys(args.sa_series))
+    print(series_table(study))
+    if args.out:
+        with atomic_output_dir(args.out, force=args.force) as tmp:
+            paths = write_inputs(study, tmp)
+        for key, path in paths.items():
+            print(f"{key}: {Path(args.out) / path.name}")
     return 0
 
 
@@ -186,18 +242,28 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .phantom import preview_figure, simulate, write_phantom
+    from .phantom.dicom import dicom_values
     from .vtkio import atomic_output_dir
 
     if args.cohort is not None or args.infarct_fraction is not None:
         return _phantom_cohort(args)
     with atomic_output_dir(args.out) as tmp:  # refuses a non-empty --out before simulating
         ph = simulate(seed=args.seed, progress=True)
-        paths = write_phantom(ph, tmp, overwrite=True)
+        paths = _phantom_dicom(ph, tmp) if args.dicom else {}
+        paths = write_phantom(dicom_values(ph) if args.dicom else ph, tmp, overwrite=True) | paths
         if args.preview:
             paths["preview"] = preview_figure(ph, tmp / "preview.png")
     for key, path in paths.items():
         print(f"{key}: {Path(args.out) / Path(path).name}")
     return 0
+
+
+def _phantom_dicom(ph, folder) -> dict:
+    """``sdm phantom --dicom``: the study as classic and as multi-frame DICOM folders."""
+    from .phantom.dicom import write_dicom
+
+    return {"dicom": write_dicom(ph, folder / "dicom"),
+            "dicom_enhanced": write_dicom(ph, folder / "dicom_enhanced", multiframe=True)}
 
 
 def _phantom_cohort(args: argparse.Namespace) -> int:
@@ -209,6 +275,8 @@ def _phantom_cohort(args: argparse.Namespace) -> int:
         raise ParameterError("--infarct-fraction needs --cohort N (the number of studies)")
     if args.preview:
         raise ParameterError("--preview writes one study's figure; omit it with --cohort")
+    if args.dicom:
+        raise ParameterError("--dicom writes one study as DICOM; omit it with --cohort")
     fraction = 0.5 if args.infarct_fraction is None else args.infarct_fraction
     table = write_cohort(args.out, args.cohort, infarct_fraction=fraction, seed=args.seed,
                          progress=True)

@@ -235,7 +235,7 @@ def _floats(value, n: int, what: str, path: Path) -> np.ndarray:
     except (TypeError, ValueError):
         arr = None
     if arr is None or arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise InputError(f"{path}: missing or malformed {what}; the image cannot be placed in space")
+        raise InputError(f"{path}: missing or malformed {what}; the image cannot be placed")
     return arr
 
 
@@ -483,6 +483,7 @@ def find_study(folder: str | Path, *, sa_series: Sequence[str] | None = None) ->
     series = scan_folder(folder)
     normal = _classify(series)
     sa = _choose(series, sa_series, folder) if sa_series else _default_sa(series, folder)
+    _slices(sa, folder)
     la = [s for s in series if s.kind == "LA" and s.tagged and s not in sa]
     return DicomStudy(folder, series, normal, sa, la)
 
@@ -546,9 +547,8 @@ def _grid(slices: list[tuple[DicomSeries, list[DicomImage]]], where: Path):
     return first.position, direction, np.array([*first.spacing, dz])
 
 
-def _stack(series: list[DicomSeries], kind: str, name: str, where: Path,
-           times: np.ndarray | None = None) -> tuple[list[CinePlane], np.ndarray]:
-    """Planes and frame times of the slices of ``series`` (one regular stack)."""
+def _slices(series: list[DicomSeries], where: Path) -> list[tuple[DicomSeries, list[DicomImage]]]:
+    """Every slice of ``series`` along the normal, checked to form one regular cine stack."""
     for s in series:
         if not s.is_cine:
             raise GeometryError(f"{where}: {s.label} is not a cine of parallel slices "
@@ -556,6 +556,15 @@ def _stack(series: list[DicomSeries], kind: str, name: str, where: Path,
     normal = series[0].normal
     slices = [(s, sl) for s in series for sl in s.slices]
     slices.sort(key=lambda x: x[1][0].position @ normal)
+    _grid(slices, where)
+    _frame_times(slices, where)
+    return slices
+
+
+def _stack(series: list[DicomSeries], kind: str, name: str, where: Path,
+           times: np.ndarray | None = None) -> tuple[list[CinePlane], np.ndarray]:
+    """Planes and frame times of the slices of ``series`` (one regular stack)."""
+    slices = _slices(series, where)
     origin, direction, spacing = _grid(slices, where)
     ref = _frame_times(slices, where)
     if times is not None:

@@ -9,15 +9,17 @@ one Enhanced MR Image Storage file instead, its frames placed by
 
 Pixel values are stored as unsigned 16-bit integers with one modality rescale
 per series: ``value = stored * slope + intercept``, ``intercept`` the series
-minimum and ``slope = (max - min) / 65535`` (:func:`quantize`), so a read-back
-value differs from the simulated one by at most ``slope / 2`` (plus float32
-rounding).  Geometry is written with 16-character decimal strings (about 12
-significant digits).
+minimum less one level and ``slope = (max - min) / 65533`` (:func:`quantize`),
+so a read-back value differs from the simulated one by at most ``slope / 2``
+(plus float32 rounding).  :func:`dicom_values` gives the phantom whose images
+are exactly these values (``sdm phantom --dicom`` writes its NIfTI files from
+it, so the NIfTI and DICOM studies hold the same pixel data).  Geometry is
+written as 16-character decimal strings (about 12 significant digits).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +29,7 @@ from ..imageio import CinePlane
 from .imaging import TagPattern, render_planes
 from .simulate import Phantom
 
-__all__ = ["write_dicom", "quantize", "DECOY_DESCRIPTION"]
+__all__ = ["write_dicom", "dicom_values", "quantize", "DECOY_DESCRIPTION"]
 
 DECOY_DESCRIPTION = "cine SSFP SA (untagged)"
 """``SeriesDescription`` of the untagged decoy series."""
@@ -44,17 +46,37 @@ class _Series:
 def quantize(images: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Unsigned 16-bit stored values and the rescale ``(slope, intercept)`` of images.
 
+    ``slope`` and ``intercept`` are decimal strings' values (what a reader
+    parses back), one level of slack at each end keeps every value in range.
+
     Returns
     -------
     stored : ndarray of uint16, same shape as ``images``
         ``round((images - intercept) / slope)``.
     slope, intercept : float
-        ``images ~ stored * slope + intercept`` within ``slope / 2``.
+        ``|stored * slope + intercept - images| <= slope / 2`` (float64).
     """
     lo, hi = float(np.min(images)), float(np.max(images))
-    slope = (hi - lo) / _LEVELS if hi > lo else 1.0
-    stored = np.clip(np.round((images.astype(np.float64) - lo) / slope), 0, _LEVELS)
-    return stored.astype(np.uint16), slope, lo
+    slope = float(_ds((hi - lo) / (_LEVELS - 2))[0]) if hi > lo else 1.0
+    intercept = float(_ds(lo - slope)[0])
+    stored = np.clip(np.round((images.astype(np.float64) - intercept) / slope), 0, _LEVELS)
+    return stored.astype(np.uint16), slope, intercept
+
+
+def dicom_values(phantom: Phantom) -> Phantom:
+    """A copy of ``phantom`` whose images are the values its DICOM series hold.
+
+    Each image becomes ``float32(stored * slope + intercept)`` with the
+    rescale of its series (:func:`quantize`), exactly what a DICOM reader
+    computes from :func:`write_dicom`'s files; write this copy's NIfTI files
+    next to the DICOM folders to give both the same pixel data.
+    """
+    planes = []
+    for plane in phantom.study.planes:
+        stored, slope, intercept = quantize(plane.images)
+        values = (stored.astype(np.float64) * slope + intercept).astype(np.float32)
+        planes.append(CinePlane(values, plane.geometry, plane.labels, plane.kind, plane.name))
+    return replace(phantom, study=replace(phantom.study, planes=planes))
 
 
 def _decoy(phantom: Phantom) -> list[CinePlane]:
