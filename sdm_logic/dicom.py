@@ -509,7 +509,8 @@ def _frame_times(slices: list[tuple[DicomSeries, list[DicomImage]]], where: Path
     if off.max() > dt / 2:
         s, _ = slices[int(np.argmax(off))]
         raise InputError(f"{where}: trigger times of {s.label} differ by {1000 * off.max():.1f} ms "
-                         f"from the other slices (more than half a frame, {500 * dt:.1f} ms)")
+                         f"from the other slices (more than half a frame, {500 * dt:.1f} ms); choose "
+                         "series of one acquisition with --sa-series")
     return ref
 
 
@@ -522,7 +523,7 @@ def _grid(slices: list[tuple[DicomSeries, list[DicomImage]]], where: Path):
         if not _parallel(im.normal, n) or not np.allclose(im.orientation, first.orientation,
                                                           atol=1e-4):
             raise GeometryError(f"{where}: {s.label} is not parallel to {slices[0][0].label} "
-                                "(or rotated in plane); the SA slices must share one orientation")
+                                "(or rotated in plane); choose parallel series with --sa-series")
         if im.shape != first.shape or not np.allclose(im.spacing, first.spacing, rtol=1e-4):
             raise GeometryError(f"{where}: {s.label} has another pixel grid ({im.shape}, "
                                 f"{im.spacing.round(4).tolist()} mm) than {slices[0][0].label}")
