@@ -17,6 +17,7 @@ a stack with one slice.  Label maps are 3D images on the same spatial grid.
 from __future__ import annotations
 
 import gzip
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -215,10 +216,43 @@ def _read_image(path: str | Path) -> sitk.Image:
         raise InputError(f"{path}: is a folder; give an image file (NIfTI, NRRD, MHA)")
     check_whole(path)
     try:
-        return sitk.ReadImage(str(path))
+        img = sitk.ReadImage(str(path))
     except RuntimeError as exc:  # SimpleITK raises RuntimeError on unreadable files
         first = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
         raise InputError(f"{path}: cannot read image ({first})") from None
+    if _nifti_nonfinite(path):
+        raise InputError(f"{path}: the voxels contain NaN or inf values")
+    return img
+
+
+_NIFTI_FLOATS = {16: "f4", 64: "f8"}
+"""NIfTI-1 ``datatype`` codes of real floating-point voxels and their numpy types."""
+
+
+def _nifti_nonfinite(path: Path) -> bool:
+    """Whether a NIfTI-1 file of float voxels holds NaN or inf.
+
+    ITK's NIfTI reader replaces non-finite voxels by 0 without a word, so the
+    voxel block is checked in the file itself (header fields of NIfTI-1:
+    ``sizeof_hdr`` 348 gives the byte order, ``datatype`` at byte 70,
+    ``vox_offset`` at byte 108).
+    """
+    name = path.name.lower()
+    if not (name.endswith(".nii") or name.endswith(".nii.gz")):
+        return False
+    opener = gzip.open if name.endswith(".gz") else open
+    with opener(path, "rb") as fh:
+        raw = fh.read()
+    for order in "<>":
+        if len(raw) >= 348 and np.frombuffer(raw[:4], f"{order}i4")[0] == 348:
+            dtype = _NIFTI_FLOATS.get(int(np.frombuffer(raw[70:72], f"{order}i2")[0]))
+            offset = float(np.frombuffer(raw[108:112], f"{order}f4")[0])
+            if dtype is None or not 0 <= offset <= len(raw):  # also False for NaN
+                return False
+            offset = int(offset)
+            body = raw[offset: offset + (len(raw) - offset) // int(dtype[1]) * int(dtype[1])]
+            return not np.all(np.isfinite(np.frombuffer(body, f"{order}{dtype}")))
+    return False
 
 
 def check_whole(path: str | Path, *, chunk: int = 1 << 22) -> None:
@@ -240,7 +274,7 @@ def check_whole(path: str | Path, *, chunk: int = 1 << 22) -> None:
         with gzip.open(path, "rb") as fh:
             while fh.read(chunk):
                 pass
-    except (OSError, EOFError) as exc:
+    except (OSError, EOFError, zlib.error) as exc:
         raise InputError(
             f"{path}: corrupt or truncated gzip file ({exc}); copy or export it again"
         ) from None
