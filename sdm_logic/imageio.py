@@ -572,12 +572,17 @@ def write_labels(path: str | Path, planes: list[CinePlane]) -> None:
     sitk.WriteImage(img, str(path), useCompression=True)
 
 
-def _la_inputs(path: str | Path, n_before: int, frame_times: np.ndarray) -> list[list[CinePlane]]:
-    """LA planes of one ``--la`` entry: a 4D file, or every LA view of a DICOM folder."""
+def _la_inputs(
+    path: str | Path, n_before: int, frame_times: np.ndarray, sa_series: tuple[str, ...] | None
+) -> list[list[CinePlane]]:
+    """LA planes of one ``--la`` entry: a 4D file, or every LA view of a DICOM folder.
+
+    ``sa_series`` is the SA choice, used when ``path`` is the folder of the SA stack.
+    """
     if Path(path).is_dir():
         from .dicom import find_study, read_la_views
 
-        views = read_la_views(find_study(path), frame_times)
+        views = read_la_views(find_study(path, sa_series=sa_series), frame_times)
         if not views:
             raise InputError(f"{path}: no tagged long-axis cine series in this DICOM folder")
         for k, planes in enumerate(views, start=n_before + 1):
@@ -636,7 +641,8 @@ def load_study(
         )
     views: list[list[CinePlane]] = []
     for path in la:
-        views.extend(_la_inputs(path, len(views), frame_times))
+        same = Path(path).is_dir() and Path(sa).is_dir() and Path(path).samefile(sa)
+        views.extend(_la_inputs(path, len(views), frame_times, sa_series if same else None))
     if len(views) != len(la_labels):
         raise InputError(
             f"{len(views)} long-axis planes but {len(la_labels)} long-axis label maps; "

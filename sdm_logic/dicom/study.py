@@ -79,11 +79,8 @@ def _sa_normal(cines: list[DicomSeries]) -> np.ndarray | None:
     return best
 
 
-def _classify(series: list[DicomSeries]) -> np.ndarray | None:
-    cines = [s for s in series if s.is_cine]
-    for s in cines:
-        s.tagged = _ed_is_tagged(s)
-    normal = _sa_normal([s for s in cines if s.tagged] or cines)
+def _classify(series: list[DicomSeries], normal: np.ndarray | None) -> None:
+    """Set every series' ``kind`` relative to the SA ``normal`` (module docstring)."""
     for s in series:
         s.kind = "other"
         if normal is None or not s.is_cine:
@@ -92,7 +89,6 @@ def _classify(series: list[DicomSeries]) -> np.ndarray | None:
             s.kind = "SA"
         elif abs(float(s.normal @ normal)) <= np.cos(np.deg2rad(LA_MIN_DEG)):
             s.kind = "LA"
-    return normal
 
 
 def _choose(series: list[DicomSeries], keys: Sequence[str], folder: Path) -> list[DicomSeries]:
@@ -143,9 +139,16 @@ def find_study(folder: str | Path, *, sa_series: Sequence[str] | None = None) ->
     """
     folder = Path(folder)
     series = scan_folder(folder)
-    normal = _classify(series)
+    cines = [s for s in series if s.is_cine]
+    for s in cines:
+        s.tagged = _ed_is_tagged(s)
+    normal = _sa_normal([s for s in cines if s.tagged] or cines)
+    _classify(series, normal)
     sa = _choose(series, sa_series, folder) if sa_series else _default_sa(series, folder)
     _slices(sa, folder)
+    if sa_series:  # classes relative to the chosen stack
+        normal = sa[0].normal
+        _classify(series, normal)
     la = [s for s in series if s.kind == "LA" and s.tagged and s not in sa]
     return DicomStudy(folder, series, normal, sa, la)
 
