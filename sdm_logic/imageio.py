@@ -10,8 +10,10 @@ image axis (ITK index x) and ``j`` along the second (ITK index y).  Physical
 coordinates are millimetres in the LPS space of the input files.
 
 On disk a stack is a 4D image ``(x, y, slice, time)`` (NIfTI, NRRD, MHA) whose
-first three axes carry the spatial origin, spacing and direction; a LA plane is
-a stack with one slice.  Label maps are 3D images on the same spatial grid.
+first three axes carry the spatial origin, spacing and direction, or a scanner
+DICOM study folder (:mod:`sdm_logic.dicom`); a LA plane is a stack with one
+slice.  Label maps are 3D images on the same spatial grid, or 3D Slicer
+``.seg.nrrd`` segmentations (:func:`segment_labels`).
 """
 
 from __future__ import annotations

@@ -301,7 +301,24 @@ def _sort_series(s: DicomSeries) -> None:
 
 # ----------------------------------------------------------------------------- pixels
 def read_pixels(images: Sequence[DicomImage]) -> np.ndarray:
-    """Rescaled pixel values ``(len(images), rows, cols)`` float32 of images of one grid."""
+    """Pixel values of images of one grid, through their modality rescale.
+
+    Parameters
+    ----------
+    images : sequence of DicomImage
+        Images of ``rows x cols`` pixels (files are decoded once each).
+
+    Returns
+    -------
+    ndarray of shape (len(images), rows, cols)
+        ``stored * slope + intercept`` in float64, returned as float32.
+
+    Raises
+    ------
+    InputError
+        Undecodable pixel data, a frame count or size that does not match the
+        header, or non-finite rescaled values.
+    """
     cache: dict[Path, np.ndarray] = {}
     out = []
     for im in images:
