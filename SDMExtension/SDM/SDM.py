@@ -36,8 +36,9 @@ METHODS = ("l1l2", "l1", "ldm")
 COMPONENTS = ("Err", "Ecc", "Ell", "Erc", "Erl", "Ecl")
 """Strain components of the output meshes (same names as ``SDMLib.STRAIN_COMPONENTS``)."""
 
-# typing.Union rather than "|": the parameter node wrapper of older Slicer releases needs it
-LabelsNode = Union[vtkMRMLLabelMapVolumeNode, vtkMRMLSegmentationNode]  # noqa: UP007
+# None is a member: a node parameter starts empty, and the wrapper writes every default on
+# construction (a union without None refuses it and the panel cannot open).
+LabelsNode = Union[vtkMRMLLabelMapVolumeNode, vtkMRMLSegmentationNode, None]  # noqa: UP007
 
 PAPER = (
     "Y. Yu, S. Zhang, J. Huang, D. Metaxas and L. Axel, <i>Sparse Deformable Models with "
