@@ -327,13 +327,13 @@ def test_cmake_lists_exactly_the_module_files():
 
 
 def test_extension_cmake_and_catalog_entry():
-    text = (EXT / "CMakeLists.txt").read_text(encoding="utf-8")
+    text = (ROOT / "CMakeLists.txt").read_text(encoding="utf-8")  # the Index builds the root
     assert re.search(r"^project\(SDMExtension\)", text, re.M)
     for var in ("HOMEPAGE", "CONTRIBUTORS", "DESCRIPTION", "ICONURL", "SCREENSHOTURLS", "DEPENDS"):
         assert re.search(rf'set\(EXTENSION_{var} "[^"]+"\)', text), var
     assert 'set(EXTENSION_DEPENDS "NA")' in text
     order = ["find_package(Slicer REQUIRED)", "include(${Slicer_USE_FILE})",
-             "add_subdirectory(SDM)", "include(${Slicer_EXTENSION_GENERATE_CONFIG})",
+             "add_subdirectory(SDMExtension/SDM)", "include(${Slicer_EXTENSION_GENERATE_CONFIG})",
              "include(${Slicer_EXTENSION_CPACK})"]
     positions = [text.index(s) for s in order]
     assert positions == sorted(positions)
@@ -361,3 +361,61 @@ def test_icon_is_a_128_pixel_png():
     data = (MODULE / "Resources" / "Icons" / "SDM.png").read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
     assert struct.unpack(">II", data[16:24]) == (128, 128)
+
+
+CATALOG_SCHEMAS = ("v1.0.0", "v1.0.1")
+"""Versions of Slicer's ``Schemas/slicer-extension-catalog-entry-schema-<v>.json`` that exist."""
+
+
+def test_catalog_entry_follows_the_index_schema():
+    """The rules of the Index schema v1.0.1: required keys, no others, their types and ranges."""
+    entry = json.loads((EXT / "SDMExtension.json").read_text(encoding="utf-8"))
+    match = re.fullmatch(r"https://raw\.githubusercontent\.com/Slicer/Slicer/main/Schemas/"
+                         r"slicer-extension-catalog-entry-schema-(v[\d.]+)\.json#",
+                         entry["$schema"])
+    assert match and match.group(1) in CATALOG_SCHEMAS, entry["$schema"]
+    types = {"$schema": str, "category": str, "scm_url": str, "scm_revision": str,
+             "scm_type": str, "build_dependencies": list, "build_subdirectory": str,
+             "enabled": bool, "tier": int}
+    assert {"$schema", "category", "scm_url"} <= set(entry) <= set(types)
+    for key, value in entry.items():
+        assert isinstance(value, types[key]), key
+    assert all(isinstance(d, str) for d in entry.get("build_dependencies", []))
+    assert entry.get("scm_type", "git") in {"git", "local"}
+    assert 1 <= entry.get("tier", 1) <= 5
+    assert entry["scm_url"].endswith(".git") and entry.get("build_subdirectory", ".") == "."
+
+
+def test_license_is_the_bsd_3_clause_pyproject_declares():
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert project["project"]["license"] == "BSD-3-Clause"
+    text = (ROOT / "LICENSE").read_text(encoding="utf-8")
+    assert text.startswith("BSD 3-Clause License")
+    assert "Neither the name of the copyright holder" in text
+
+
+def test_minimum_slicer_is_the_first_with_python_3_10():
+    """pyproject's Python floor; Slicer 5.8 ships Python 3.9.10, Slicer 5.10 Python 3.12.10."""
+    tomllib = pytest.importorskip("tomllib")
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert project["project"]["requires-python"] == ">=3.10"
+    cmake = (ROOT / "CMakeLists.txt").read_text(encoding="utf-8")
+    assert 'if(Slicer_REQUIRED_PYTHON_VERSION_DOT VERSION_LESS "3.10")' in cmake
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "3D Slicer 5.10 or later" in readme
+    assert not re.search(r"Slicer 5\.[0-8] or later", readme)
+
+
+def test_help_links_the_documentation_and_contributors_name_an_organization(tree):
+    assigned = _parent_assignments(_classes(tree)["SDM"])
+    assert "DOCUMENTATION" in ast.unparse(assigned["helpText"])
+    docs = _module_constant(tree, "DOCUMENTATION")
+    assert docs.startswith("https://") and docs.endswith("#use-in-3d-slicer")
+    assert "## Use in 3D Slicer" in (ROOT / "README.md").read_text(encoding="utf-8")
+    contributors = ast.literal_eval(assigned["contributors"])
+    assert contributors and all(re.fullmatch(r"[^()]+ \([^()]+\)", c) for c in contributors)
+    cmake = (ROOT / "CMakeLists.txt").read_text(encoding="utf-8")
+    line = re.search(r'set\(EXTENSION_CONTRIBUTORS "([^"]+)"\)', cmake).group(1)
+    assert line == ", ".join(contributors)
+    assert re.search(rf'set\(EXTENSION_HOMEPAGE "{re.escape(docs)}"\)', cmake)

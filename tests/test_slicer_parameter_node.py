@@ -2,15 +2,13 @@
 
 ``SDM.py`` is imported with ``slicer.parameterNodeWrapper`` replaced by the
 re-statement of Slicer's rules in ``slicer_parameter_node`` and the Qt-only
-``slicer`` modules by inert stand-ins; the parameter node is a real
-``vtkMRMLScriptedModuleNode`` of a real scene.
+``slicer`` modules by the stand-ins of ``slicer_app_stub``; the parameter node
+is a real ``vtkMRMLScriptedModuleNode`` of a real scene.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import sys
-import types
 import typing
 from pathlib import Path
 from typing import Union
@@ -24,48 +22,16 @@ if not hasattr(slicer, "vtkMRMLScene"):
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import slicer_parameter_node as wrapper  # noqa: E402
+from slicer_app_stub import load_sdm, slicer_app  # noqa: E402
 
 SDM_PY = Path(__file__).resolve().parents[1] / "SDMExtension" / "SDM" / "SDM.py"
-
-
-def _stub(name: str, **attributes) -> types.ModuleType:
-    module = types.ModuleType(name)
-    module.__dict__.update(attributes)
-    return module
-
-
-class _Base:
-    def __init__(self, *args, **kwargs):
-        pass
 
 
 @pytest.fixture(scope="module")
 def sdm_module():
     """SDM.py imported over slicer-core with the wrapper rules of ``slicer_parameter_node``."""
-    stubs = {
-        "slicer.parameterNodeWrapper": _stub(
-            "slicer.parameterNodeWrapper", parameterNodeWrapper=wrapper.parameterNodeWrapper,
-            Choice=wrapper.Choice, WithinRange=wrapper.WithinRange),
-        "slicer.i18n": _stub("slicer.i18n", tr=lambda text: text,
-                             translate=lambda context, text: text),
-        "slicer.ScriptedLoadableModule": _stub(
-            "slicer.ScriptedLoadableModule", **{n: type(n, (_Base,), {}) for n in (
-                "ScriptedLoadableModule", "ScriptedLoadableModuleLogic",
-                "ScriptedLoadableModuleTest", "ScriptedLoadableModuleWidget")}),
-    }
-    saved = {name: sys.modules.get(name) for name in stubs}
-    sys.modules.update(stubs)
-    try:
-        spec = importlib.util.spec_from_file_location("SDM_under_test", SDM_PY)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        for name, old in saved.items():
-            if old is None:
-                sys.modules.pop(name, None)
-            else:
-                sys.modules[name] = old
-    return module
+    with slicer_app():
+        return load_sdm(SDM_PY, "SDM_under_test")
 
 
 def _fresh(scene):

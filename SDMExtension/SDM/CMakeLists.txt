@@ -28,6 +28,23 @@ slicerMacroBuildScriptedModule(
   )
 
 #-----------------------------------------------------------------------------
+# sdm_logic, the analysis package at the repository root, ships inside the extension: its
+# sources are copied next to SDM.py (the scripted-modules folder, on Slicer's Python path) at
+# build time and installed with the module, so an installed extension needs no source checkout.
+get_filename_component(SDM_LOGIC_ROOT "${CMAKE_CURRENT_SOURCE_DIR}/../.." REALPATH)
+file(GLOB_RECURSE SDM_LOGIC_SCRIPTS RELATIVE "${SDM_LOGIC_ROOT}" CONFIGURE_DEPENDS
+  "${SDM_LOGIC_ROOT}/sdm_logic/*.py"
+  )
+ctkMacroCompilePythonScript(
+  TARGET_NAME ${MODULE_NAME}Logic
+  SCRIPTS "${SDM_LOGIC_SCRIPTS}"
+  SOURCE_DIR "${SDM_LOGIC_ROOT}"
+  DESTINATION_DIR ${CMAKE_BINARY_DIR}/${Slicer_QTSCRIPTEDMODULES_LIB_DIR}
+  INSTALL_DIR ${Slicer_INSTALL_QTSCRIPTEDMODULES_LIB_DIR}
+  NO_INSTALL_SUBDIR
+  )
+
+#-----------------------------------------------------------------------------
 if(BUILD_TESTING)
 
   # Register the unittest subclass in the main script as a ctest.

@@ -9,6 +9,7 @@ first use, after asking, never at import time.
 import importlib.util
 import logging
 import os
+import sys
 from typing import Annotated, Union
 
 import slicer
@@ -40,6 +41,9 @@ COMPONENTS = ("Err", "Ecc", "Ell", "Erc", "Erl", "Ecl")
 # construction (a union without None refuses it and the panel cannot open).
 LabelsNode = Union[vtkMRMLLabelMapVolumeNode, vtkMRMLSegmentationNode, None]  # noqa: UP007
 
+DOCUMENTATION = "https://github.com/sdm-developers/SDM#use-in-3d-slicer"
+"""The README section on the module (also the extension's homepage)."""
+
 PAPER = (
     "Y. Yu, S. Zhang, J. Huang, D. Metaxas and L. Axel, <i>Sparse Deformable Models with "
     "Application to Cardiac Motion Analysis</i>, Information Processing in Medical Imaging "
@@ -60,7 +64,7 @@ class SDM(ScriptedLoadableModule):
         self.parent.title = _("Sparse Deformable Models (SDM)")
         self.parent.categories = [translate("qSlicerAbstractCoreModule", "Cardiac")]
         self.parent.dependencies = ["Sequences", "Segmentations", "Markups", "Plots"]
-        self.parent.contributors = ["SDM developers"]
+        self.parent.contributors = ["SDM developers (Sparse Deformable Models project)"]
         self.parent.helpText = _(
             "Measures left-ventricular myocardial strain from grid-tagged cine MRI. Tag "
             "intersections and tag lines are tracked in every plane, a meshless model of the "
@@ -70,8 +74,9 @@ class SDM(ScriptedLoadableModule):
             "Select the tagged cine (a volume sequence), its end-diastolic labels and optionally "
             "the RV insertion point and long-axis cines, then click Apply. The strain mesh plays "
             "with the cine in the sequence browser; curves and peak strains are in the plot and "
-            "table views."
-        )
+            "table views. See the <a href=\"{docs}\">documentation</a> for the inputs, the "
+            "outputs and a step-by-step example."
+        ).format(docs=DOCUMENTATION)
         self.parent.acknowledgementText = _(
             "Implements the method of {paper} The module follows the 3D Slicer scripted-module "
             "conventions."
@@ -290,7 +295,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     @staticmethod
     def sdmLogicSource():
-        """Folder of the sdm_logic source checkout this module belongs to, or None."""
+        """Repository root when this module runs from an SDM source checkout, else None."""
         root = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir, os.pardir))
         marker = os.path.join(root, "pyproject.toml")
         if os.path.isfile(marker) and os.path.isdir(os.path.join(root, "sdm_logic")):
@@ -299,7 +304,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     @staticmethod
     def _packaging():
-        """``slicer.packaging`` (Slicer's pip helpers) when this Slicer has it, else None."""
+        """``slicer.packaging`` (Slicer's pip helpers, Slicer >= 5.12) when present, else None."""
         try:
             import slicer.packaging
         except ImportError:
@@ -323,40 +328,48 @@ class SDMLogic(ScriptedLoadableModuleLogic):
                 missing.append(requirement)
         return missing
 
-    def ensureDependencies(self, *, ask: bool = True) -> bool:
-        """Install sdm_logic and its requirements if missing, after the user agrees.
+    def _findSdmLogic(self) -> None:
+        """Make ``sdm_logic`` importable: bundled with the extension, else a source checkout."""
+        if sys.version_info < (3, 10):  # noqa: UP036 - SDM.py loads in older Slicer to say so
+            raise RuntimeError(
+                f"SDM needs 3D Slicer 5.10 or later (Python >= 3.10); this Slicer runs Python "
+                f"{sys.version.split()[0]}. Install a newer Slicer.")
+        if importlib.util.find_spec("sdm_logic") is not None:
+            return
+        source = self.sdmLogicSource()
+        if source is None:
+            raise RuntimeError(
+                "sdm_logic is missing from this SDM installation (it ships next to SDM.py); "
+                "reinstall the SDM extension from the Extensions Manager")
+        sys.path.insert(0, source)
+        importlib.invalidate_caches()
 
+    def ensureDependencies(self, *, ask: bool = True) -> bool:
+        """Find sdm_logic and install its missing requirements, after the user agrees.
+
+        ``sdm_logic`` itself ships with the extension (a module loaded from a
+        source checkout uses the checkout's copy); only its third-party
+        requirements (``Resources/requirements.txt``) may need installing.
         Returns False when the user declines.  Raises when sdm_logic cannot be
         found or installation fails.
         """
+        self._findSdmLogic()
         missing = self._missing(self.requirements())
-        needLogic = importlib.util.find_spec("sdm_logic") is None
-        if not missing and not needLogic:
+        if not missing:
             return True
-        source = self.sdmLogicSource() if needLogic else None
-        if needLogic and source is None:
-            raise RuntimeError(
-                "sdm_logic is not installed and this module is not inside an SDM source checkout. "
-                "Install it in Slicer's Python console: slicer.util.pip_install('<path or URL of "
-                "the SDM repository>')"
-            )
-        items = missing + ([f"sdm_logic (from {source})"] if needLogic else [])
         if ask and not slicer.util.confirmOkCancelDisplay(
             _("SDM needs these Python packages, which will now be installed into Slicer's "
-              "Python environment:") + "\n\n" + "\n".join(items),
+              "Python environment:") + "\n\n" + "\n".join(missing),
             windowTitle=_("SDM - Install Python packages"),
         ):
             return False
-        if missing:
-            packaging = self._packaging()
-            if packaging is not None and hasattr(packaging, "pip_ensure"):
-                packaging.pip_ensure(missing, prompt_install=False, requester=self.REQUESTER,
-                                     skip_in_testing=False)
-            else:
-                slicer.util.pip_install(list(missing))  # a list: each item is one argument
-        if needLogic:
-            slicer.util.pip_install(["--no-deps", source])
-            importlib.invalidate_caches()
+        packaging = self._packaging()
+        if packaging is not None and hasattr(packaging, "pip_ensure"):
+            packaging.pip_ensure(missing, prompt_install=False, requester=self.REQUESTER,
+                                 skip_in_testing=False)
+        else:
+            slicer.util.pip_install(list(missing))  # a list: each item is one argument
+        importlib.invalidate_caches()
         return True
 
     # -- analysis ------------------------------------------------------------

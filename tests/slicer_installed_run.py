@@ -1,0 +1,64 @@
+"""SDMLogic.run from an installed-extension layout alone (run as a script by a test).
+
+``python slicer_installed_run.py <scripted-modules folder>`` puts that folder
+first on ``sys.path`` (as Slicer does for an installed extension), imports
+``SDM.py`` from it over the stand-in application of ``slicer_app_stub``,
+analyses a small tagged phantom through the module logic and prints a JSON
+summary: where ``SDM``, ``SDMLib`` and ``sdm_logic`` were imported from and
+what the run produced.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _phantom_scene(SDMLib, scene):  # noqa: N803 - the module's name
+    from sdm_logic.phantom import PhantomParameters, simulate
+
+    params = PhantomParameters(n_frames=2, n_sa=4, image_size=(96, 96), supersampling=1,
+                               slice_samples=1)
+    phantom = simulate(params, seed=0)
+    study = phantom.study
+    cine = SDMLib.sequence_from_planes(scene, study.sa_planes, study.frame_times, name="SA cine")
+    labels = SDMLib.labelmap_from_planes(scene, study.sa_planes, name="SA labels")
+    long_axis = [(SDMLib.sequence_from_planes(scene, [p], study.frame_times, name=p.name),
+                  SDMLib.labelmap_from_planes(scene, [p], name=f"{p.name} labels"))
+                 for p in study.la_planes]
+    rv = scene.AddNewNodeByClass("vtkMRMLMarkupsFiducialNode", "RV insertion")
+    rv.AddControlPoint(*SDMLib.flip_points(study.rv_insertion))
+    return phantom, cine, labels, long_axis, rv
+
+
+def main(layout: Path) -> dict:
+    sys.path.insert(0, str(layout))
+    from slicer_app_stub import load_sdm, slicer_app
+
+    with slicer_app() as app:
+        sdm = load_sdm(layout / "SDM.py")
+        logic = sdm.SDMLogic()
+        ready = logic.ensureDependencies(ask=False)
+        import SDMLib
+
+        import sdm_logic
+
+        phantom, cine, labels, long_axis, rv = _phantom_scene(SDMLib, app.scene)
+        out = logic.run(cine, labels, longAxis=long_axis, rvInsertion=rv, method="ldm")
+        table = out.curves.GetTable()
+        ecc = table.GetColumnByName("global Ecc")
+        return {
+            "files": {m.__name__: m.__file__ for m in (sdm, SDMLib, sdm_logic)},
+            "ready": ready,
+            "source_checkout": logic.sdmLogicSource(),
+            "frames": out.mesh_sequence.GetNumberOfDataNodes(),
+            "n_frames": phantom.study.n_frames,
+            "points": out.mesh_sequence.GetNthDataNode(0).GetMesh().GetNumberOfPoints(),
+            "global_ecc": [ecc.GetValue(k) for k in range(ecc.GetNumberOfValues())],
+            "charts_shown": [c.GetName() for c in app.charts_shown],
+        }
+
+
+if __name__ == "__main__":
+    print(json.dumps(main(Path(sys.argv[1]))))
