@@ -241,7 +241,7 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                     frameInterval=node.frameInterval or None, neighbors=node.neighbors,
                     spacing=node.spacing or None, groupSparsity=node.groupSparsity,
                     myocardiumLabel=node.myocardiumLabel, bloodPoolLabel=node.bloodPoolLabel,
-                    component=node.component, progress=progress,
+                    component=node.component, progress=progress, replace=node.outputMesh,
                 )
             except CancelledError:
                 self.ui.statusLabel.text = _("Cancelled; no output was added.")
@@ -404,7 +404,8 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     def run(self, cineSequence, labels, *, longAxis=(), rvInsertion=None, method="l1l2", lam=10.0,
             gamma=None, frameInterval=None, neighbors=12, spacing=None, groupSparsity=False,
-            myocardiumLabel=2, bloodPoolLabel=3, component="Ecc", name=None, progress=None):
+            myocardiumLabel=2, bloodPoolLabel=3, component="Ecc", name=None, progress=None,
+            replace=None):
         """Analyse a tagged cine and add the results to the scene.
 
         Parameters
@@ -436,6 +437,9 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         progress : callable, optional
             ``progress(fraction, message) -> bool``; returning False cancels
             (``sdm_logic.errors.CancelledError`` is raised, nothing is added).
+        replace : vtkMRMLSequenceNode, optional
+            Mesh sequence of an earlier run: its nodes are replaced by the new
+            ones (refused before the analysis when it is not an SDM result).
 
         Returns
         -------
@@ -450,6 +454,8 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if replace is not None:
+            SDMLib.linked_outputs(replace)
         study = self.studyFromNodes(
             cineSequence, labels, longAxis=longAxis, rvInsertion=rvInsertion,
             frameInterval=frameInterval, myocardiumLabel=myocardiumLabel,
@@ -462,6 +468,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         outputs = SDMLib.add_result(
             slicer.mrmlScene, result, cineSequence, name=name or f"SDM {cineSequence.GetName()}",
             component=component, sequences_logic=slicer.modules.sequences.logic(),
+            replace=replace,
         )
         self._show(outputs)
         return outputs

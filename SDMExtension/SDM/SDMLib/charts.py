@@ -9,7 +9,7 @@ from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkStringArray
 
 from sdm_logic.errors import InputError
 
-from .outputs import STRAIN_COMPONENTS
+from .outputs import STRAIN_COMPONENTS, put_in_folder
 
 __all__ = [
     "TIME_COLUMN",
@@ -17,7 +17,9 @@ __all__ = [
     "curve_column",
     "curves_table",
     "peaks_table",
+    "TABLE_ROLE",
     "strain_chart",
+    "chart_series",
     "select_chart_component",
 ]
 
@@ -184,42 +186,54 @@ def _hsv_to_rgb(h: float, s: float, v: float) -> tuple[float, float, float]:
     return [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i]
 
 
-def strain_chart(scene, table, *, name: str, component: str = "Ecc"):
-    """Plot chart of the curves table: one plot series node per curve.
+TABLE_ROLE = "sdmTable"
+"""Node reference role from a strain chart to its curves table."""
 
-    Every curve column gets a ``vtkMRMLPlotSeriesNode`` (x = time, y = strain);
-    the chart shows the series of ``component`` (global in black, wider).
+
+def strain_chart(scene, table, *, name: str, component: str = "Ecc"):
+    """Plot chart of the curves table, showing the curves of one strain component.
+
+    Only the shown curves have plot series nodes (x = time, y = strain; global
+    in black, wider): :func:`select_chart_component` replaces them.
 
     Returns
     -------
     vtkMRMLPlotChartNode
-        With ``GetAttribute("SDM.Series.<column>")`` giving each series node ID.
+        Referencing ``table`` under the role :data:`TABLE_ROLE`.
     """
     chart = scene.AddNewNodeByClass("vtkMRMLPlotChartNode", name)
     chart.SetXAxisTitle("time (s)")
-    chart.SetAttribute("SDM.Table", table.GetID())
-    vtk_table = table.GetTable()
-    for k in range(vtk_table.GetNumberOfColumns()):
-        column = vtk_table.GetColumnName(k)
-        if column == TIME_COLUMN:
-            continue
-        segment = column.split(" ", 1)[0]
-        series = scene.AddNewNodeByClass("vtkMRMLPlotSeriesNode", f"{name} {column}")
-        series.SetAndObserveTableNodeID(table.GetID())
-        series.SetXColumnName(TIME_COLUMN)
-        series.SetYColumnName(column)
-        series.SetPlotType(series.PlotTypeScatter)
-        series.SetMarkerStyle(series.MarkerStyleNone)
-        series.SetLineWidth(4 if segment == "global" else 2)
-        series.SetColor(*_segment_color(segment))
-        chart.SetAttribute(f"SDM.Series.{column}", series.GetID())
+    chart.SetNodeReferenceID(TABLE_ROLE, table.GetID())
     select_chart_component(scene, chart, component)
     return chart
 
 
+def _series(scene, table, name: str, column: str):
+    """A line plot series of ``column`` against time, coloured by its segment."""
+    segment = column.split(" ", 1)[0]
+    series = scene.AddNewNodeByClass("vtkMRMLPlotSeriesNode", name)
+    series.SetAndObserveTableNodeID(table.GetID())
+    series.SetXColumnName(TIME_COLUMN)
+    series.SetYColumnName(column)
+    series.SetPlotType(series.PlotTypeScatter)
+    series.SetMarkerStyle(series.MarkerStyleNone)
+    series.SetLineWidth(4 if segment == "global" else 2)
+    series.SetColor(*_segment_color(segment))
+    return series
+
+
+def chart_series(chart) -> list:
+    """The plot series nodes ``chart`` shows, in order."""
+    return [chart.GetNthPlotSeriesNode(k) for k in range(chart.GetNumberOfPlotSeriesNodes())]
+
+
 def select_chart_component(scene, chart, component: str) -> None:
-    """Show in ``chart`` the series of one strain component only, in table column order."""
-    table = scene.GetNodeByID(chart.GetAttribute("SDM.Table") or "")
+    """Show in ``chart`` the curves of one strain component only, in table column order.
+
+    The chart's previous series nodes are removed from the scene and new ones
+    made, so the scene holds only the series shown.
+    """
+    table = chart.GetNodeReference(TABLE_ROLE)
     if table is None:
         raise InputError(f"chart '{chart.GetName()}' was not made by strain_chart (no table)")
     vtk_table = table.GetTable()
@@ -227,8 +241,20 @@ def select_chart_component(scene, chart, component: str) -> None:
     chosen = [c for c in columns if c != TIME_COLUMN and c.split(" ", 1)[1] == component]
     if not chosen:
         raise InputError(f"chart '{chart.GetName()}' has no curves of component '{component}'")
+    old = [s for s in chart_series(chart) if s is not None]
     chart.RemoveAllPlotSeriesNodeIDs()
+    hierarchy = scene.GetSubjectHierarchyNode()
+    for series in old:
+        item = hierarchy.GetItemByDataNode(series)
+        if item:
+            hierarchy.RemoveItem(item, False, False)
+        scene.RemoveNode(series)
+    item = hierarchy.GetItemByDataNode(chart)
+    folder = hierarchy.GetItemParent(item) if item else 0
     for column in chosen:
-        chart.AddAndObservePlotSeriesNodeID(chart.GetAttribute(f"SDM.Series.{column}"))
+        series = _series(scene, table, f"{chart.GetName()} {column}", column)
+        chart.AddAndObservePlotSeriesNodeID(series.GetID())
+        if folder:  # next to the chart, in its analysis folder
+            put_in_folder(scene, folder, series)
     chart.SetTitle(f"{component} strain")
     chart.SetYAxisTitle(f"{component} (Green-Lagrange)")

@@ -27,6 +27,9 @@ __all__ = [
     "find_browser",
     "synchronize",
     "show_component",
+    "color_legend",
+    "remove_nodes",
+    "put_in_folder",
 ]
 
 STRAIN_COMPONENTS = COMPONENTS
@@ -164,10 +167,7 @@ def synchronize(scene, cine_sequence, sequences: Sequence, *, sequences_logic=No
         browser = scene.AddNewNodeByClass(
             "vtkMRMLSequenceBrowserNode", f"{cine_sequence.GetName()} browser"
         )
-        if hasattr(browser, "SetAndObservePrimarySequenceNodeID"):
-            browser.SetAndObservePrimarySequenceNodeID(cine_sequence.GetID())
-        else:  # Slicer < 5.6 calls the primary sequence "master"
-            browser.SetAndObserveMasterSequenceNodeID(cine_sequence.GetID())
+        browser.SetAndObserveMasterSequenceNodeID(cine_sequence.GetID())
     for sequence in sequences:
         if not browser.IsSynchronizedSequenceNode(sequence, True):
             browser.AddSynchronizedSequenceNode(sequence)
@@ -208,3 +208,61 @@ def show_component(model, sequence, color_table, component: str) -> None:
     display.SetScalarRangeFlag(display.UseManualScalarRange)
     display.SetScalarRange(-float(half), float(half))
     display.SetScalarVisibility(True)
+
+
+def color_legend(scene, model, component: str):
+    """The colour legend of a (proxy) model node's strain colouring, created once.
+
+    The legend follows the colour table and range of the model's display node
+    (see :func:`show_component`); its title names ``component``.
+
+    Returns
+    -------
+    vtkMRMLColorLegendDisplayNode or None
+        None when the scene does not know the legend class (a bare MRML scene
+        without Slicer's Colors module).
+    """
+    legends = [model.GetNthDisplayNode(k) for k in range(model.GetNumberOfDisplayNodes())]
+    legends = [n for n in legends if n is not None and n.IsA("vtkMRMLColorLegendDisplayNode")]
+    if legends:
+        legend = legends[0]
+    else:
+        legend = scene.CreateNodeByClass("vtkMRMLColorLegendDisplayNode")
+        if legend is None:
+            return None
+        legend.SetName(f"{model.GetName()} legend")
+        scene.AddNode(legend)
+        legend.UnRegister(None)
+        primary = model.GetDisplayNode()
+        model.AddAndObserveDisplayNodeID(legend.GetID())
+        legend.SetAndObservePrimaryDisplayNode(primary)
+        legend.SetLabelFormat("%.2f")
+    legend.SetTitleText(f"{component} strain")
+    legend.SetVisibility(True)
+    return legend
+
+
+def remove_nodes(scene, nodes: Sequence) -> None:
+    """Remove nodes from the scene together with their display and storage nodes."""
+    doomed = []
+    for node in nodes:
+        if node is None or node in doomed:
+            continue
+        for getter, count in (("GetNthDisplayNode", "GetNumberOfDisplayNodes"),
+                              ("GetNthStorageNode", "GetNumberOfStorageNodes")):
+            if hasattr(node, count):
+                doomed += [getattr(node, getter)(k) for k in range(getattr(node, count)())]
+        doomed.append(node)
+    for node in doomed:
+        if node is not None and node.GetScene() is scene:
+            scene.RemoveNode(node)
+
+
+def put_in_folder(scene, folder: int, node) -> None:
+    """Make ``node``'s subject hierarchy item a child of ``folder`` (created if missing)."""
+    hierarchy = scene.GetSubjectHierarchyNode()
+    item = hierarchy.GetItemByDataNode(node)
+    if item:
+        hierarchy.SetItemParent(item, folder)
+    else:
+        hierarchy.CreateItem(folder, node)

@@ -17,6 +17,7 @@ from sdm_logic.errors import InputError
 from sdm_logic.imageio import BLOOD_POOL, MYOCARDIUM, CineStudy
 
 from .charts import (
+    chart_series,
     curve_rows,
     curves_table,
     peaks_table,
@@ -32,17 +33,22 @@ from .inputs import (
     volume_grid,
 )
 from .outputs import (
+    color_legend,
     find_browser,
     model_sequence,
+    put_in_folder,
+    remove_nodes,
     show_component,
     strain_color_table,
     synchronize,
 )
 
-__all__ = ["SDMOutputs", "study_from_nodes", "add_result", "select_component"]
+__all__ = ["SDMOutputs", "study_from_nodes", "add_result", "select_component", "remove_result",
+           "linked_outputs"]
 
-_LINKS = ("SDM.Endocardium", "SDM.Epicardium", "SDM.Chart")
-"""Attributes of the mesh sequence naming the IDs of the other outputs of its analysis."""
+LINKS = {"endo_sequence": "sdmEndocardium", "epi_sequence": "sdmEpicardium",
+         "curves": "sdmCurves", "peaks": "sdmPeaks", "chart": "sdmChart"}
+"""Node reference roles from the mesh sequence to the other outputs of its analysis."""
 
 
 @dataclass
@@ -60,10 +66,13 @@ class SDMOutputs:
     curves: object
     peaks: object
     chart: object
+    legend: object | None = None
+    folder: int = 0
+    """Subject hierarchy folder item holding the nodes of this analysis (0 = none)."""
 
     def nodes(self) -> list:
         """All output nodes (proxies included when they exist)."""
-        return [n for n in vars(self).values() if n is not None]
+        return [n for k, n in vars(self).items() if n is not None and k != "folder"]
 
 
 def _cine_to_world(scene, sequence) -> np.ndarray:
@@ -182,6 +191,7 @@ def add_result(
     name: str = "SDM",
     component: str = "Ecc",
     sequences_logic=None,
+    replace=None,
 ) -> SDMOutputs:
     """Put an analysis result in the scene, playing with the cine.
 
@@ -195,70 +205,131 @@ def add_result(
     cine : vtkMRMLSequenceNode
         The analysed cine; its index values index the output sequences.
     name : str
-        Prefix of the node names.
+        Prefix of the node names and name of the subject hierarchy folder.
     component : str
         Strain component shown first.
     sequences_logic : vtkSlicerSequencesLogic, optional
         Creates the proxy (displayed) nodes immediately.
+    replace : vtkMRMLSequenceNode, optional
+        Mesh sequence of an earlier :func:`add_result`: its outputs are removed
+        once the new ones are in the scene (a re-run replaces its own nodes).
 
     Returns
     -------
     SDMOutputs
+        The mesh sequence references the other outputs (roles :data:`LINKS`),
+        so the links survive a scene save and load.
     """
+    if replace is not None:
+        linked_outputs(replace)  # refuse a node that is not an SDM result before adding anything
     grids = list(result.frame_grids())
     count = cine.GetNumberOfDataNodes()
     if len(grids) != count:
         raise InputError(f"the result has {len(grids)} frames but cine '{cine.GetName()}' {count}")
     index = [cine.GetNthIndexValue(f) for f in range(count)]
-    unit = (cine.GetIndexName(), cine.GetIndexUnit())
+    unit = {"index_name": cine.GetIndexName(), "index_unit": cine.GetIndexUnit()}
     endo, epi = result.surfaces()
-    mesh_seq = model_sequence(scene, grids, index, name=f"{name} mesh", active_scalar=component,
-                              index_name=unit[0], index_unit=unit[1])
-    endo_seq = model_sequence(scene, list(endo), index, name=f"{name} endocardium",
-                              active_scalar=component, index_name=unit[0], index_unit=unit[1])
-    epi_seq = model_sequence(scene, list(epi), index, name=f"{name} epicardium",
-                             active_scalar=component, index_name=unit[0], index_unit=unit[1])
-    browser = synchronize(scene, cine, [mesh_seq, endo_seq, epi_seq],
-                          sequences_logic=sequences_logic)
+    sequences = [model_sequence(scene, list(meshes), index, name=f"{name} {part}",
+                                active_scalar=component, **unit)
+                 for meshes, part in ((grids, "mesh"), (endo, "endocardium"), (epi, "epicardium"))]
+    browser = synchronize(scene, cine, sequences, sequences_logic=sequences_logic)
     colors = strain_color_table(scene)
-    sequences = (mesh_seq, endo_seq, epi_seq)
     proxies = [browser.GetProxyNode(s) for s in sequences]
     for proxy, sequence, visible in zip(proxies, sequences, (1, 0, 0), strict=True):
         if proxy is not None:
             show_component(proxy, sequence, colors, component)
             proxy.GetDisplayNode().SetVisibility(visible)
+    legend = color_legend(scene, proxies[0], component) if proxies[0] is not None else None
     table, rows = curve_rows(result.curves)
     curves = curves_table(scene, table, name=f"{name} strain curves")
     peaks = peaks_table(scene, rows, name=f"{name} peak strains")
     chart = strain_chart(scene, curves, name=f"{name} strain", component=component)
-    for attribute, node in zip(_LINKS, (endo_seq, epi_seq, chart), strict=True):
-        mesh_seq.SetAttribute(attribute, node.GetID())
-    return SDMOutputs(mesh_seq, endo_seq, epi_seq, browser, *proxies, colors, curves, peaks, chart)
+    out = SDMOutputs(*sequences, browser, *proxies, colors, curves, peaks, chart, legend)
+    for attribute, role in LINKS.items():
+        sequences[0].SetNodeReferenceID(role, getattr(out, attribute).GetID())
+    out.folder = _folder(scene, name, [*sequences, *proxies, curves, peaks, chart,
+                                       *chart_series(chart)])
+    if replace is not None:
+        remove_result(scene, replace)
+    return out
+
+
+def _folder(scene, name: str, nodes: Sequence) -> int:
+    """A new subject hierarchy folder under the scene holding ``nodes``; its item ID."""
+    hierarchy = scene.GetSubjectHierarchyNode()
+    folder = hierarchy.CreateFolderItem(hierarchy.GetSceneItemID(), name)
+    for node in nodes:
+        if node is not None:
+            put_in_folder(scene, folder, node)
+    return folder
+
+
+def linked_outputs(mesh_sequence) -> dict:
+    """The other outputs of the analysis of ``mesh_sequence``, by ``SDMOutputs`` field name.
+
+    Raises
+    ------
+    InputError
+        When ``mesh_sequence`` is not the mesh sequence of an :func:`add_result`
+        (or one of its outputs was deleted).
+    """
+    linked = {attribute: mesh_sequence.GetNodeReference(role) for attribute, role in LINKS.items()}
+    if any(node is None for node in linked.values()):
+        raise InputError(
+            f"'{mesh_sequence.GetName()}' is not an SDM mesh sequence (its linked outputs are "
+            "missing); choose the mesh sequence an SDM run created"
+        )
+    return linked
+
+
+def remove_result(scene, mesh_sequence) -> None:
+    """Remove every node of one analysis (and its empty subject hierarchy folder).
+
+    Sequences leave their browser, proxies and plot series go with them; the
+    shared colour table and the cine's browser stay.
+    """
+    linked = linked_outputs(mesh_sequence)
+    sequences = [mesh_sequence, linked["endo_sequence"], linked["epi_sequence"]]
+    hierarchy = scene.GetSubjectHierarchyNode()
+    item = hierarchy.GetItemByDataNode(mesh_sequence)
+    folder = hierarchy.GetItemParent(item) if item else 0
+    browser = find_browser(scene, mesh_sequence)
+    proxies = []
+    if browser is not None:
+        proxies = [browser.GetProxyNode(s) for s in sequences]
+        for sequence in sequences:
+            browser.RemoveSynchronizedSequenceNode(sequence.GetID())
+    doomed = [*proxies, *chart_series(linked["chart"]), linked["chart"], linked["curves"],
+              linked["peaks"], *sequences]
+    for node in doomed:  # their items go first: a bare MRML scene does not drop them itself
+        item = hierarchy.GetItemByDataNode(node) if node is not None else 0
+        if item:
+            hierarchy.RemoveItem(item, False, False)
+    remove_nodes(scene, doomed)
+    if (folder and folder != hierarchy.GetSceneItemID()
+            and hierarchy.GetNumberOfItemChildren(folder) == 0):
+        hierarchy.RemoveItem(folder, False, False)
 
 
 def select_component(scene, mesh_sequence, component: str) -> None:
-    """Show one strain component on every output of an analysis and in its chart.
+    """Show one strain component on every output of an analysis, its legend and its chart.
 
     Parameters
     ----------
     scene : vtkMRMLScene
     mesh_sequence : vtkMRMLSequenceNode
-        ``SDMOutputs.mesh_sequence`` of an :func:`add_result` call (it links the
-        endo/epicardium sequences and the chart).
+        ``SDMOutputs.mesh_sequence`` of an :func:`add_result` call (it references
+        the endo/epicardium sequences and the chart).
     component : str
         One of ``Err Ecc Ell Erc Erl Ecl``.
     """
-    linked = [scene.GetNodeByID(mesh_sequence.GetAttribute(a) or "") for a in _LINKS]
-    if any(node is None for node in linked):
-        raise InputError(
-            f"'{mesh_sequence.GetName()}' is not an SDM mesh sequence (its linked outputs are "
-            "missing); choose the mesh sequence an SDM run created"
-        )
-    endo, epi, chart = linked
+    linked = linked_outputs(mesh_sequence)
     browser = find_browser(scene, mesh_sequence)
     colors = strain_color_table(scene)
-    for sequence in (mesh_sequence, endo, epi):
+    for sequence in (mesh_sequence, linked["endo_sequence"], linked["epi_sequence"]):
         proxy = browser.GetProxyNode(sequence) if browser is not None else None
         if proxy is not None:
             show_component(proxy, sequence, colors, component)
-    select_chart_component(scene, chart, component)
+            if sequence is mesh_sequence:
+                color_legend(scene, proxy, component)
+    select_chart_component(scene, linked["chart"], component)
