@@ -46,6 +46,7 @@ __all__ = [
     "atomic_output_dir",
     "frame_grid",
     "interpolation_weights",
+    "read_series",
     "surface_series",
     "write_series",
 ]
@@ -299,6 +300,36 @@ def write_series(
     pvd = out / f"{name}.pvd"
     ET.ElementTree(root).write(pvd, xml_declaration=True, encoding="utf-8")
     return pvd
+
+
+def read_series(pvd: str | os.PathLike) -> tuple[np.ndarray, list[pv.DataSet]]:
+    """Read a ``.pvd`` collection written by :func:`write_series`.
+
+    Parameters
+    ----------
+    pvd : path
+        The ``{name}.pvd`` file; the files it lists are relative to its folder.
+
+    Returns
+    -------
+    frame_times : ndarray of shape (F,)
+        ``timestep`` of each dataset, s, in file order.
+    datasets : list of pyvista.DataSet, length F
+    """
+    path = Path(pvd)
+    if not path.is_file():
+        raise InputError(f"{path} does not exist; give the .pvd file of an SDM output folder")
+    try:
+        entries = ET.parse(path).getroot().findall("./Collection/DataSet")
+    except ET.ParseError as e:
+        raise InputError(f"{path} is not a ParaView .pvd collection ({e}); give the .pvd "
+                         "file an SDM run wrote") from None
+    missing = [e.get("file") for e in entries if not (path.parent / e.get("file", "")).is_file()]
+    if not entries or missing:
+        raise InputError(f"{path} lists {len(entries)} datasets, missing {missing[:3]}; copy the "
+                         "whole output folder")
+    times = np.array([float(e.get("timestep", "nan")) for e in entries])
+    return times, [pv.read(path.parent / e.get("file")) for e in entries]
 
 
 def _missing_ancestors(path: Path) -> list[Path]:
