@@ -15,23 +15,6 @@ import sys
 from pathlib import Path
 
 
-def _phantom_scene(SDMLib, scene):  # noqa: N803 - the module's name
-    from sdm_logic.phantom import PhantomParameters, simulate
-
-    params = PhantomParameters(n_frames=2, n_sa=4, image_size=(96, 96), supersampling=1,
-                               slice_samples=1)
-    phantom = simulate(params, seed=0)
-    study = phantom.study
-    cine = SDMLib.sequence_from_planes(scene, study.sa_planes, study.frame_times, name="SA cine")
-    labels = SDMLib.labelmap_from_planes(scene, study.sa_planes, name="SA labels")
-    long_axis = [(SDMLib.sequence_from_planes(scene, [p], study.frame_times, name=p.name),
-                  SDMLib.labelmap_from_planes(scene, [p], name=f"{p.name} labels"))
-                 for p in study.la_planes]
-    rv = scene.AddNewNodeByClass("vtkMRMLMarkupsFiducialNode", "RV insertion")
-    rv.AddControlPoint(*SDMLib.flip_points(study.rv_insertion))
-    return phantom, cine, labels, long_axis, rv
-
-
 def main(layout: Path) -> dict:
     sys.path.insert(0, str(layout))
     from slicer_app_stub import load_sdm, slicer_app
@@ -43,9 +26,13 @@ def main(layout: Path) -> dict:
         import SDMLib
 
         import sdm_logic
+        from sdm_logic.phantom import PhantomParameters
 
-        phantom, cine, labels, long_axis, rv = _phantom_scene(SDMLib, app.scene)
-        out = logic.run(cine, labels, longAxis=long_axis, rvInsertion=rv, method="ldm")
+        small = PhantomParameters(n_frames=2, n_sa=4, image_size=(96, 96), supersampling=1,
+                                  slice_samples=1)
+        phantom, nodes = logic.loadPhantom(small)
+        out = logic.run(nodes.cine, nodes.labels, longAxis=nodes.long_axis,
+                        rvInsertion=nodes.rv_insertion, method="ldm")
         table = out.curves.GetTable()
         ecc = table.GetColumnByName("global Ecc")
         return {

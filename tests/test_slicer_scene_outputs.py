@@ -195,3 +195,60 @@ def test_remove_result_leaves_the_scene_as_before(scene, rng):
     assert after == before
     hierarchy = scene.GetSubjectHierarchyNode()
     assert hierarchy.GetItemName(out.folder) == ""  # the emptied folder is gone
+
+
+def test_a_result_loaded_from_disk_gets_its_own_browser_and_goes_away_cleanly(scene, tmp_path):
+    from sdm_logic.loaded import load_result
+
+    result = SyntheticResult(n_frames=FRAMES)
+    _write_folder(tmp_path, result)
+    before = scene.GetNumberOfNodes()
+    out = SDMLib.add_result(scene, load_result(tmp_path), None, name="loaded",
+                            sequences_logic=scene.sequences_logic)
+    assert out.browser.GetMasterSequenceNode() is out.mesh_sequence
+    assert out.mesh_sequence.GetNumberOfDataNodes() == FRAMES
+    assert [float(out.mesh_sequence.GetNthIndexValue(f)) for f in range(FRAMES)] == \
+        pytest.approx(result.frame_times)
+    shown = out.mesh.GetDisplayNode().GetOutputMesh().GetPointData().GetScalars()
+    assert shown.GetName() == "Ecc" and out.legend.GetTitleText() == "Ecc strain"
+    ecc = out.curves.GetTable().GetColumnByName("global Ecc")
+    np.testing.assert_allclose(numpy_support.vtk_to_numpy(ecc),
+                               result.curves.series("global")[:, 1])
+    assert out.chart.GetNumberOfPlotSeriesNodes() == 19
+    SDMLib.remove_result(scene, out.mesh_sequence)
+    colour_table = 1  # the shared colour table stays
+    assert scene.GetNumberOfNodes() == before + colour_table + 1  # + the hierarchy node
+
+
+def _write_folder(folder: Path, result: SyntheticResult) -> Path:
+    from sdm_logic.vtkio import write_series
+
+    endo, epi = result.surfaces()
+    for sub, datasets in (("mesh", result.frame_grids()), ("endo", endo), ("epi", epi)):
+        (folder / sub).mkdir(parents=True)
+        write_series(folder / sub, datasets, result.frame_times,
+                     name="frame" if sub == "mesh" else sub)
+    return folder
+
+
+def test_module_logic_loads_an_output_folder_and_replaces_it(tmp_path):
+    from slicer_app_stub import load_sdm, slicer_app
+
+    folder = _write_folder(tmp_path / "mouse 1", SyntheticResult(n_frames=FRAMES))
+    with slicer_app(_scene()) as app:
+        sdm = load_sdm(Path(SDMLib.__file__).parents[1] / "SDM.py", "SDM_loading")
+        logic = sdm.SDMLogic()
+        first = logic.loadResult(str(folder), component="Ell")
+        count = app.scene.GetNumberOfNodes()
+        second = logic.loadResult(str(folder), component="Err", replace=first.mesh_sequence)
+        assert app.scene.GetNumberOfNodes() == count
+        assert first.mesh_sequence.GetScene() is None
+        assert second.mesh_sequence.GetName() == "SDM mouse 1 mesh"
+        assert second.legend.GetTitleText() == "Err strain"
+        assert app.charts_shown == [first.chart, second.chart]
+        reader = sdm.SDMFileReader(None)
+        assert reader.canLoadFile(str(folder / "mesh" / "frame.pvd"))
+        assert not reader.canLoadFile(str(folder / "endo" / "endo.pvd"))
+        with pytest.raises(InputError, match="not an SDM mesh sequence"):
+            logic.loadResult(str(folder), replace=second.endo_sequence)
+        assert app.scene.GetNumberOfNodes() == count

@@ -81,6 +81,61 @@ class SDM(ScriptedLoadableModule):
             "Implements the method of {paper} The module follows the 3D Slicer scripted-module "
             "conventions."
         ).format(paper=PAPER)
+        slicer.app.connect("startupCompleted()", registerSampleData)
+
+
+def registerSampleData() -> None:
+    """Offer the simulated tagged mouse phantom in the Sample Data module (made, not downloaded)."""
+    import SampleData
+
+    SampleData.SampleDataLogic.registerCustomSampleDataSource(
+        category="Cardiac strain (SDM)", sampleName="SDM tagged mouse phantom",
+        thumbnailFileName=os.path.join(os.path.dirname(__file__), "Resources", "Icons", "SDM.png"),
+        uris=[], fileNames=[], nodeNames=[],
+        customDownloader=lambda source: _loadPhantomWithDisplay(),
+    )
+
+
+def _loadPhantomWithDisplay() -> None:
+    with slicer.util.tryWithErrorDisplay(_("Cannot make the SDM phantom."), waitCursor=True):
+        logic = SDMLogic()
+        if logic.ensureDependencies():
+            logic.loadPhantom()
+            slicer.util.selectModule("SDM")
+
+
+class SDMFileReader:
+    """Loads an SDM output folder when its ``mesh/frame.pvd`` is dropped or opened."""
+
+    def __init__(self, parent):
+        self.parent = parent
+
+    def description(self):
+        return _("SDM result")
+
+    def fileType(self):
+        return "SDMResult"
+
+    def extensions(self):
+        return [_("SDM result") + " (frame.pvd)"]
+
+    def canLoadFile(self, filePath):
+        mesh = os.path.dirname(os.path.abspath(filePath))
+        return (os.path.basename(filePath) == "frame.pvd" and os.path.basename(mesh) == "mesh"
+                and os.path.isfile(os.path.join(mesh, os.pardir, "endo", "endo.pvd")))
+
+    def load(self, properties):
+        folder = os.path.dirname(os.path.dirname(os.path.abspath(properties["fileName"])))
+        logic = SDMLogic()
+        if not logic.ensureDependencies():
+            return False
+        try:
+            outputs = logic.loadResult(folder)
+        except Exception as e:  # the reader reports through its return value and the log
+            logging.error("SDM: cannot load %s: %s", folder, e)
+            return False
+        self.parent.loadedNodes = [outputs.mesh_sequence.GetID()]
+        return True
 
 
 #
@@ -151,6 +206,7 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         self.addObserver(slicer.mrmlScene, slicer.mrmlScene.StartCloseEvent, self.onSceneStartClose)
         self.addObserver(slicer.mrmlScene, slicer.mrmlScene.EndCloseEvent, self.onSceneEndClose)
         self.ui.applyButton.connect("clicked(bool)", self.onApplyButton)
+        self.ui.loadResultButton.connect("clicked(bool)", self.onLoadResultButton)
         self.initializeParameterNode()
 
     def cleanup(self) -> None:
@@ -208,6 +264,25 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
             with slicer.util.tryWithErrorDisplay(_("Cannot show this strain component."),
                                                  waitCursor=True):
                 self.logic.showComponent(node.outputMesh, node.component)
+
+    def onLoadResultButton(self) -> None:
+        """Rebuild the scene of an ``sdm run``/``sdm demo`` output folder (replacing the Result)."""
+        import qt
+
+        folder = qt.QFileDialog.getExistingDirectory(
+            slicer.util.mainWindow(), _("Choose an SDM output folder (it holds mesh/frame.pvd)"))
+        if not folder:
+            return
+        with slicer.util.tryWithErrorDisplay(_("Cannot load this SDM result."), waitCursor=True):
+            if not self.logic.ensureDependencies():
+                return
+            node = self._parameterNode
+            outputs = self.logic.loadResult(folder, component=node.component,
+                                            replace=node.outputMesh)
+            self._shownComponent = node.component
+            node.outputMesh = outputs.mesh_sequence
+            self.ui.statusLabel.text = _("Loaded {mesh} from {folder}.").format(
+                mesh=outputs.mesh_sequence.GetName(), folder=folder)
 
     def onApplyButton(self) -> None:
         """Run the analysis with a cancellable progress dialog; errors are shown, not swallowed."""
@@ -473,6 +548,54 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         self._show(outputs)
         return outputs
 
+    def loadResult(self, folder, *, component="Ecc", replace=None):
+        """Add an ``sdm run``/``sdm demo`` output folder to the scene, as :meth:`run` does.
+
+        The meshes, surfaces and strain curves are read from ``folder``
+        (``mesh/frame.pvd``, ``endo/``, ``epi/``); the sequences play in their
+        own browser, indexed by the frame times.
+
+        Returns
+        -------
+        SDMLib.SDMOutputs
+        """
+        import SDMLib
+
+        from sdm_logic.loaded import load_result
+
+        if replace is not None:
+            SDMLib.linked_outputs(replace)
+        result = load_result(folder)
+        outputs = SDMLib.add_result(
+            slicer.mrmlScene, result, None, name=f"SDM {result.name}", component=component,
+            sequences_logic=slicer.modules.sequences.logic(), replace=replace)
+        self._show(outputs)
+        return outputs
+
+    def loadPhantom(self, params=None, *, seed: int = 0):
+        """Simulate the tagged phantom and add it to the scene as the module's inputs.
+
+        Parameters
+        ----------
+        params : sdm_logic.phantom.PhantomParameters, optional
+            Default: the built-in mouse phantom.
+        seed : int
+            Seed of the image noise.
+
+        Returns
+        -------
+        phantom : sdm_logic.phantom.Phantom
+            With the ground-truth motion.
+        nodes : SDMLib.StudyNodes
+            SA cine and labels, LA cines with their labels, RV insertion point.
+        """
+        import SDMLib
+
+        from sdm_logic.phantom import PhantomParameters, simulate
+
+        phantom = simulate(params or PhantomParameters(), seed=seed)
+        return phantom, SDMLib.study_to_scene(slicer.mrmlScene, phantom.study)
+
     @staticmethod
     def _show(outputs) -> None:
         slicer.modules.plots.logic().ShowChartInLayout(outputs.chart)
@@ -507,25 +630,8 @@ class SDMTest(ScriptedLoadableModuleTest):
     def _phantomScene(self):
         logic = SDMLogic()
         self.assertTrue(logic.ensureDependencies(ask=False))
-        import SDMLib
-
-        from sdm_logic.phantom import PhantomParameters, simulate
-
-        phantom = simulate(PhantomParameters(), seed=0)
-        study = phantom.study
-        scene = slicer.mrmlScene
-        cine = SDMLib.sequence_from_planes(scene, study.sa_planes, study.frame_times,
-                                           name="SA cine")
-        labels = SDMLib.labelmap_from_planes(scene, study.sa_planes, name="SA labels")
-        longAxis = []
-        for k, plane in enumerate(study.la_planes, start=1):
-            longAxis.append((
-                SDMLib.sequence_from_planes(scene, [plane], study.frame_times, name=f"LA{k} cine"),
-                SDMLib.labelmap_from_planes(scene, [plane], name=f"LA{k} labels"),
-            ))
-        rv = scene.AddNewNodeByClass("vtkMRMLMarkupsFiducialNode", "RV insertion")
-        rv.AddControlPoint(*SDMLib.flip_points(study.rv_insertion))
-        return logic, phantom, cine, labels, longAxis, rv
+        phantom, nodes = logic.loadPhantom()
+        return logic, phantom, nodes.cine, nodes.labels, nodes.long_axis, nodes.rv_insertion
 
     def test_phantom_end_to_end(self):
         import numpy as np

@@ -40,11 +40,13 @@ from .outputs import (
 from .scene import (
     LINKS,
     SDMOutputs,
+    StudyNodes,
     add_result,
     linked_outputs,
     remove_result,
     select_component,
     study_from_nodes,
+    study_to_scene,
 )
 
 __all__ = [
@@ -52,6 +54,7 @@ __all__ = [
     "LINKS",
     "STRAIN_COMPONENTS",
     "SDMOutputs",
+    "StudyNodes",
     "VolumeGrid",
     "add_result",
     "chart_series",
@@ -81,6 +84,7 @@ __all__ = [
     "strain_chart",
     "strain_color_table",
     "study_from_nodes",
+    "study_to_scene",
     "symmetric_range",
     "synchronize",
     "volume_grid",

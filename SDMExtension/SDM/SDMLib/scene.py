@@ -24,12 +24,14 @@ from .charts import (
     select_chart_component,
     strain_chart,
 )
-from .coords import LPS_FROM_RAS, node_to_world, numpy_to_matrix
+from .coords import LPS_FROM_RAS, flip_points, node_to_world, numpy_to_matrix
 from .inputs import (
+    labelmap_from_planes,
     labels_from_labelmap,
     labels_from_segmentation,
     planes_from_sequence,
     rv_insertion_from_markups,
+    sequence_from_planes,
     volume_grid,
 )
 from .outputs import (
@@ -43,8 +45,8 @@ from .outputs import (
     synchronize,
 )
 
-__all__ = ["SDMOutputs", "study_from_nodes", "add_result", "select_component", "remove_result",
-           "linked_outputs"]
+__all__ = ["SDMOutputs", "StudyNodes", "study_to_scene", "study_from_nodes", "add_result",
+           "select_component", "remove_result", "linked_outputs"]
 
 LINKS = {"endo_sequence": "sdmEndocardium", "epi_sequence": "sdmEpicardium",
          "curves": "sdmCurves", "peaks": "sdmPeaks", "chart": "sdmChart"}
@@ -116,6 +118,45 @@ def _plane_labels(scene, sequence, labels_node, planes, to_world, export, labels
         )
     for k, plane in enumerate(planes):
         plane.labels = array[k]
+
+
+@dataclass
+class StudyNodes:
+    """The input nodes of one study (what :func:`study_from_nodes` reads)."""
+
+    cine: object
+    labels: object
+    long_axis: list
+    rv_insertion: object | None
+
+
+def study_to_scene(scene, study: CineStudy, *, name: str = "") -> StudyNodes:
+    """Put a study in the scene as Slicer's inputs: volume sequences, label maps, an RV point.
+
+    Parameters
+    ----------
+    scene : vtkMRMLScene
+    study : CineStudy
+        SA planes become one volume sequence (slices stacked) with its label
+        map; each LA plane its own sequence and label map.
+    name : str
+        Prefix of the node names (``"<name>SA cine"``, ``"<name>LA1 labels"`` ...).
+
+    Returns
+    -------
+    StudyNodes
+    """
+    times = study.frame_times
+    cine = sequence_from_planes(scene, study.sa_planes, times, name=f"{name}SA cine")
+    labels = labelmap_from_planes(scene, study.sa_planes, name=f"{name}SA labels")
+    long_axis = [(sequence_from_planes(scene, [p], times, name=f"{name}LA{k} cine"),
+                  labelmap_from_planes(scene, [p], name=f"{name}LA{k} labels"))
+                 for k, p in enumerate(study.la_planes, start=1)]
+    rv = None
+    if study.rv_insertion is not None:
+        rv = scene.AddNewNodeByClass("vtkMRMLMarkupsFiducialNode", f"{name}RV insertion")
+        rv.AddControlPoint(*flip_points(np.asarray(study.rv_insertion, float)))
+    return StudyNodes(cine, labels, long_axis, rv)
 
 
 def study_from_nodes(
@@ -202,8 +243,10 @@ def add_result(
         Used through ``frame_grids()`` (per-frame ``vtkUnstructuredGrid``, LPS),
         ``surfaces()`` (per-frame endocardial and epicardial ``vtkPolyData``
         lists, LPS) and ``curves`` (``StrainCurves``, see :func:`charts.curve_rows`).
-    cine : vtkMRMLSequenceNode
-        The analysed cine; its index values index the output sequences.
+    cine : vtkMRMLSequenceNode or None
+        The analysed cine; its index values index the output sequences, which
+        play in its browser.  None (a result loaded from disk): the frame
+        times (``result.frame_times``, s) index them, in a new browser.
     name : str
         Prefix of the node names and name of the subject hierarchy folder.
     component : str
@@ -223,16 +266,13 @@ def add_result(
     if replace is not None:
         linked_outputs(replace)  # refuse a node that is not an SDM result before adding anything
     grids = list(result.frame_grids())
-    count = cine.GetNumberOfDataNodes()
-    if len(grids) != count:
-        raise InputError(f"the result has {len(grids)} frames but cine '{cine.GetName()}' {count}")
-    index = [cine.GetNthIndexValue(f) for f in range(count)]
-    unit = {"index_name": cine.GetIndexName(), "index_unit": cine.GetIndexUnit()}
+    index, unit = _frame_index(result, cine, len(grids))
     endo, epi = result.surfaces()
     sequences = [model_sequence(scene, list(meshes), index, name=f"{name} {part}",
                                 active_scalar=component, **unit)
                  for meshes, part in ((grids, "mesh"), (endo, "endocardium"), (epi, "epicardium"))]
-    browser = synchronize(scene, cine, sequences, sequences_logic=sequences_logic)
+    primary = cine if cine is not None else sequences[0]
+    browser = synchronize(scene, primary, sequences, sequences_logic=sequences_logic)
     colors = strain_color_table(scene)
     proxies = [browser.GetProxyNode(s) for s in sequences]
     for proxy, sequence, visible in zip(proxies, sequences, (1, 0, 0), strict=True):
@@ -252,6 +292,20 @@ def add_result(
     if replace is not None:
         remove_result(scene, replace)
     return out
+
+
+def _frame_index(result, cine, frames: int) -> tuple[list[str], dict]:
+    """Index values and index name/unit of the output sequences."""
+    if cine is None:
+        times = np.asarray(result.frame_times, float)
+        if times.shape != (frames,):
+            raise InputError(f"the result has {frames} frames but {times.size} frame times")
+        return [repr(float(t)) for t in times], {"index_name": "time", "index_unit": "s"}
+    count = cine.GetNumberOfDataNodes()
+    if frames != count:
+        raise InputError(f"the result has {frames} frames but cine '{cine.GetName()}' {count}")
+    index = [cine.GetNthIndexValue(f) for f in range(count)]
+    return index, {"index_name": cine.GetIndexName(), "index_unit": cine.GetIndexUnit()}
 
 
 def _folder(scene, name: str, nodes: Sequence) -> int:
@@ -286,7 +340,8 @@ def remove_result(scene, mesh_sequence) -> None:
     """Remove every node of one analysis (and its empty subject hierarchy folder).
 
     Sequences leave their browser, proxies and plot series go with them; the
-    shared colour table and the cine's browser stay.
+    shared colour table and the cine's browser stay (a browser made for a
+    result loaded from disk goes too).
     """
     linked = linked_outputs(mesh_sequence)
     sequences = [mesh_sequence, linked["endo_sequence"], linked["epi_sequence"]]
@@ -294,13 +349,17 @@ def remove_result(scene, mesh_sequence) -> None:
     item = hierarchy.GetItemByDataNode(mesh_sequence)
     folder = hierarchy.GetItemParent(item) if item else 0
     browser = find_browser(scene, mesh_sequence)
-    proxies = []
+    proxies, own_browser = [], []
     if browser is not None:
         proxies = [browser.GetProxyNode(s) for s in sequences]
-        for sequence in sequences:
-            browser.RemoveSynchronizedSequenceNode(sequence.GetID())
-    doomed = [*proxies, *chart_series(linked["chart"]), linked["chart"], linked["curves"],
-              linked["peaks"], *sequences]
+        if browser.GetMasterSequenceNode() in sequences:  # a result loaded without its cine
+            own_browser = [browser]
+        else:
+            for sequence in sequences:
+                browser.RemoveSynchronizedSequenceNode(sequence.GetID())
+    # the browser first: while it lives it makes new proxies for the removed ones
+    doomed = [*own_browser, *proxies, *chart_series(linked["chart"]), linked["chart"],
+              linked["curves"], linked["peaks"], *sequences]
     for node in doomed:  # their items go first: a bare MRML scene does not drop them itself
         item = hierarchy.GetItemByDataNode(node) if node is not None else 0
         if item:
