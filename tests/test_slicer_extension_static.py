@@ -39,6 +39,7 @@ ATTRIBUTE_CLASSES = {
     "text": {"QLabel", "QLineEdit"} | _BUTTONS, "checked": _BUTTONS,
     "currentNode": {"qMRMLNodeComboBox"}, "value": _NUMBERS,
     "currentIndex": {"QComboBox"}, "currentText": {"QComboBox"},
+    "checkedNodes": {"qMRMLCheckableNodeComboBox"},
 }
 SIGNAL_CLASSES = {"clicked(bool)": _BUTTONS, "clicked()": _BUTTONS,
                   "currentNodeChanged(vtkMRMLNode*)": {"qMRMLNodeComboBox"}}
@@ -282,7 +283,8 @@ def test_ui_is_valid_qt_designer_xml(ui):
     widgets = _widgets(ui)
     for c in ui.iter("connection"):
         assert c.findtext("sender") in widgets and c.findtext("receiver") in widgets
-    combos = {n for n, w in widgets.items() if w.get("class") == "qMRMLNodeComboBox"}
+    combos = {n for n, w in widgets.items()
+              if w.get("class") in {"qMRMLNodeComboBox", "qMRMLCheckableNodeComboBox"}}
     scene_linked = {c.findtext("receiver") for c in ui.iter("connection")
                     if c.findtext("slot") == "setMRMLScene(vtkMRMLScene*)"}
     assert combos == scene_linked, "every node combo box needs the scene from the top widget"

@@ -34,6 +34,9 @@ from slicer.util import VTKObservationMixin
 METHODS = ("l1l2", "l1", "ldm")
 """Motion models: SDM with L1+L2 norms (Eq. 5), SDM with L1 norm (Eq. 4), L2 model (Eq. 3)."""
 
+LONG_AXIS_CINES = 4
+"""Long-axis cines the panel takes (e.g. 2-, 3- and 4-chamber views)."""
+
 COMPONENTS = ("Err", "Ecc", "Ell", "Erc", "Erl", "Ecl")
 """Strain components of the output meshes (same names as ``SDMLib.STRAIN_COMPONENTS``)."""
 
@@ -150,7 +153,7 @@ class SDMParameterNode:
     cineSequence - short-axis tagged cine (volume sequence), frame 0 = end-diastole.
     labels - ED labels on the cine grid (label map or segmentation).
     rvInsertion - optional anterior RV insertion point (first control point).
-    longAxis1/2, longAxis1Labels/longAxis2Labels - optional long-axis cines and their labels.
+    longAxis1..4, longAxis1Labels..longAxis4Labels - optional long-axis cines and their labels.
     method, lam, gamma - motion model, data weight, sparsity threshold in mm (0 = automatic).
     frameInterval - s between frames; 0 = take times from the sequence index.
     neighbors, spacing, groupSparsity - meshless graph size, point spacing in mm (0 = automatic)
@@ -167,6 +170,10 @@ class SDMParameterNode:
     longAxis1Labels: LabelsNode
     longAxis2: vtkMRMLSequenceNode
     longAxis2Labels: LabelsNode
+    longAxis3: vtkMRMLSequenceNode
+    longAxis3Labels: LabelsNode
+    longAxis4: vtkMRMLSequenceNode
+    longAxis4Labels: LabelsNode
     method: Annotated[str, Choice(list(METHODS))] = "l1l2"
     lam: Annotated[float, WithinRange(0.01, 100.0)] = 10.0
     gamma: Annotated[float, WithinRange(0.0, 100.0)] = 0.0
@@ -265,6 +272,19 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                                                  waitCursor=True):
                 self.logic.showComponent(node.outputMesh, node.component)
 
+    def _shortAxisInput(self):
+        """The SA cine, or the list of per-slice SA cines when more slices are checked."""
+        first = self._parameterNode.cineSequence
+        more = [n for n in self.ui.moreSliceSelector.checkedNodes() if n is not first]
+        return [first, *more] if more else first
+
+    def _longAxisInputs(self) -> list:
+        """(cine, labels) of each long-axis cine selected (up to 4)."""
+        node = self._parameterNode
+        pairs = [(getattr(node, f"longAxis{k}"), getattr(node, f"longAxis{k}Labels"))
+                 for k in range(1, LONG_AXIS_CINES + 1)]
+        return [(cine, labels) for cine, labels in pairs if cine]
+
     def onLoadResultButton(self) -> None:
         """Rebuild the scene of an ``sdm run``/``sdm demo`` output folder (replacing the Result)."""
         import qt
@@ -307,10 +327,8 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
             self.ui.statusLabel.text = _("Running...")
             try:
                 outputs = self.logic.run(
-                    node.cineSequence, node.labels,
-                    longAxis=[(cine, labels) for cine, labels in (
-                        (node.longAxis1, node.longAxis1Labels),
-                        (node.longAxis2, node.longAxis2Labels)) if cine],
+                    self._shortAxisInput(), node.labels,
+                    longAxis=self._longAxisInputs(),
                     rvInsertion=node.rvInsertion,
                     method=node.method, lam=node.lam, gamma=node.gamma or None,
                     frameInterval=node.frameInterval or None, neighbors=node.neighbors,
@@ -485,10 +503,12 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
         Parameters
         ----------
-        cineSequence : vtkMRMLSequenceNode
-            Short-axis tagged cine (scalar volumes), frame 0 = end-diastole.
-        labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode
-            ED myocardium/blood pool on the cine grid.
+        cineSequence : vtkMRMLSequenceNode or list of vtkMRMLSequenceNode
+            Short-axis tagged cine (scalar volumes), frame 0 = end-diastole, or
+            one sequence per SA slice (base to apex; the first indexes the outputs).
+        labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode, or a list
+            ED myocardium/blood pool on the cine grid (one per per-slice cine,
+            or one segmentation for all).
         longAxis : sequence of vtkMRMLSequenceNode or (sequence, labels) pairs
             Optional long-axis cines.
         rvInsertion : vtkMRMLMarkupsFiducialNode, optional
@@ -540,8 +560,9 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         logging.info("SDM: analysing %s (%d planes, %d frames) with %s", study.name,
                      len(study.planes), study.n_frames, params)
         result = analyze(study, params=params, progress=progress)
+        first = cineSequence[0] if isinstance(cineSequence, (list, tuple)) else cineSequence
         outputs = SDMLib.add_result(
-            slicer.mrmlScene, result, cineSequence, name=name or f"SDM {cineSequence.GetName()}",
+            slicer.mrmlScene, result, first, name=name or f"SDM {first.GetName()}",
             component=component, sequences_logic=slicer.modules.sequences.logic(),
             replace=replace,
         )

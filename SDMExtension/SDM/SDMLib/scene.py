@@ -159,6 +159,23 @@ def study_to_scene(scene, study: CineStudy, *, name: str = "") -> StudyNodes:
     return StudyNodes(cine, labels, long_axis, rv)
 
 
+def _cine_planes(scene, sequence, labels_node, kind_name, times, export, values,
+                 frame_interval):
+    """Planes (with ED labels when given) of one cine; its frame times must equal ``times``."""
+    kind, name = kind_name
+    to_world = _cine_to_world(scene, sequence)
+    planes, found = planes_from_sequence(sequence, kind=kind, name=name, to_world=to_world,
+                                         frame_interval=frame_interval)
+    if times is not None and (found.shape != times.shape
+                              or not np.allclose(found, times, atol=1e-6)):
+        raise InputError(
+            f"cine '{sequence.GetName()}' has {found.size} frames at other times than the first "
+            f"short-axis cine ({times.size} frames); all cines must share frames")
+    if labels_node is not None:
+        _plane_labels(scene, sequence, labels_node, planes, to_world, export, values)
+    return planes, found
+
+
 def study_from_nodes(
     scene,
     cine,
@@ -177,10 +194,13 @@ def study_from_nodes(
     Parameters
     ----------
     scene : vtkMRMLScene
-    cine : vtkMRMLSequenceNode
-        Short-axis cine, a sequence of scalar volumes (slices base to apex).
-    labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode
-        ED myocardium (and blood pool) on the cine grid.
+    cine : vtkMRMLSequenceNode or list of vtkMRMLSequenceNode
+        Short-axis cine, a sequence of scalar volumes (slices base to apex), or
+        one sequence per SA slice (2D+t each, as many exports give), base to apex.
+    labels : labels node or list of labels nodes
+        ED myocardium (and blood pool) on the cine grid: a
+        vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode, or one per SA
+        cine (a single segmentation serves every per-slice cine).
     long_axis : sequence of (vtkMRMLSequenceNode, labels node or None)
         Optional long-axis cines with their ED labels.
     rv_insertion : vtkMRMLMarkupsNode, optional
@@ -199,28 +219,25 @@ def study_from_nodes(
         SA planes then LA planes, LPS geometry, frame 0 = ED.
     """
     values = (myocardium_label, blood_pool_label)
-    to_world = _cine_to_world(scene, cine)
-    planes, times = planes_from_sequence(
-        cine, kind="SA", name="SA", to_world=to_world, frame_interval=frame_interval
-    )
-    _plane_labels(scene, cine, labels, planes, to_world, export, values)
+    sa = list(cine) if isinstance(cine, (list, tuple)) else [cine]
+    sa_labels = list(labels) if isinstance(labels, (list, tuple)) else [labels] * len(sa)
+    if not sa or len(sa_labels) != len(sa) or any(n is None for n in sa_labels):
+        raise InputError(
+            f"{len(sa)} short-axis cines but {len(sa_labels)} labels nodes; give one labels node "
+            "per cine, or one segmentation for all")
+    planes, times = [], None
+    for k, (sequence, sa_label) in enumerate(zip(sa, sa_labels, strict=True), start=1):
+        found, times = _cine_planes(scene, sequence, sa_label, ("SA", "SA" if len(sa) == 1
+                                    else f"SA{k}"), times, export, values, frame_interval)
+        planes.extend(found)
     for k, (sequence, la_labels) in enumerate(long_axis, start=1):
-        la_world = _cine_to_world(scene, sequence)
-        la_planes, la_times = planes_from_sequence(
-            sequence, kind="LA", name=f"LA{k}", to_world=la_world, frame_interval=frame_interval
-        )
-        if la_times.shape != times.shape or not np.allclose(la_times, times, atol=1e-6):
-            raise InputError(
-                f"long-axis cine '{sequence.GetName()}' has {la_times.size} frames at other times "
-                f"than the short-axis cine ({times.size} frames); all cines must share frames"
-            )
-        if la_labels is not None:
-            _plane_labels(scene, sequence, la_labels, la_planes, la_world, export, values)
-        planes.extend(la_planes)
+        found, _ = _cine_planes(scene, sequence, la_labels, ("LA", f"LA{k}"), times, export,
+                                values, frame_interval)
+        planes.extend(found)
     rv = rv_insertion_from_markups(rv_insertion) if rv_insertion is not None else None
     return CineStudy(
-        planes, times, rv, myocardium_label, blood_pool_label, name or cine.GetName(),
-        {"source": "3D Slicer", "cine": cine.GetName()},
+        planes, times, rv, myocardium_label, blood_pool_label, name or sa[0].GetName(),
+        {"source": "3D Slicer", "cine": ", ".join(c.GetName() for c in sa)},
     )
 
 
