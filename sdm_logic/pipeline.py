@@ -195,6 +195,13 @@ def _report(progress: Progress | None, fraction: float, message: str) -> None:
         raise CancelledError(f"analysis cancelled at: {message}")
 
 
+def _stage(progress: Progress | None, lo: float, hi: float, message: str):
+    """``progress`` over ``[lo, hi]`` as a ``callback(fraction of the stage)``, or None."""
+    if progress is None:
+        return None
+    return lambda done: _report(progress, lo + (hi - lo) * done, message)
+
+
 def control_observations(
     study: CineStudy, tracks: ControlTracks
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -252,6 +259,7 @@ def _prepare(
         control_points=tracks.ed_positions[used],
         spacing=params.spacing,
         neighbors=params.neighbors,
+        progress=_stage(progress, 0.5, 0.6, "building the meshless model"),
     )
     timings["model"] = time.perf_counter() - t0
     return tracks, basis, used, model, notes
@@ -295,10 +303,12 @@ def compare_methods(
     params = params or SDMParameters()
     timings: dict[str, float] = {}
     tracks, basis, used, model, notes = _prepare(study, params, progress, timings)
-    _report(progress, 0.6, "factorizing the sparse deformable model")
+    factorizing = "factorizing the sparse deformable model"
+    _report(progress, 0.6, factorizing)
     t0 = time.perf_counter()
     sdm = SparseDeformableModel(model.points, graph=model.graph)
-    system = sdm.system(model.control_idx, lam=params.lam, basis=basis[used])
+    system = sdm.system(model.control_idx, lam=params.lam, basis=basis[used],
+                        progress=_stage(progress, 0.6, 0.65, factorizing))
     timings["factorization"] = time.perf_counter() - t0
     results = {}
     for k, method in enumerate(methods):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy.spatial.distance import cdist
 
@@ -163,6 +165,7 @@ def register_nonrigid(
     max_iter: int = 150,
     tol: float = 1e-6,
     sigma2_min: float | None = None,
+    callback: Callable[[int], None] | None = None,
 ) -> CPDResult:
     """Non-rigid (coherent) CPD registration of ``Y`` onto ``X``.
 
@@ -190,6 +193,9 @@ def register_nonrigid(
         Seed of the randomised eigendecomposition (``rank`` given).
     tol : float, default 1e-6
         Convergence test on the relative change of the EM objective.
+    callback : callable, optional
+        ``callback(iteration)`` after every EM iteration (1-based); an exception
+        it raises (e.g. a cancellation) aborts the registration.
 
     Returns
     -------
@@ -233,6 +239,8 @@ def register_nonrigid(
         s2 = max(resid / (post.Np * prob.D), floor)
         energy = resid / (2 * s2) + 0.5 * post.Np * prob.D * np.log(s2)
         obj.append(energy + 0.5 * lam * np.sum(W * GW))
+        if callback is not None:
+            callback(len(obj))
         if _converged(obj, s2, tol, floor):
             converged = True
             break

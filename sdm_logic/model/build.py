@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -96,6 +97,7 @@ def build_model(
     rank: int = 120,
     seed: int = 0,
     template: LVTemplate | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> MeshlessModel:
     """Build the meshless ED model of the LV from sparse contours.
 
@@ -127,6 +129,9 @@ def build_model(
         Seed of the randomised kernel eigendecomposition.
     template : LVTemplate, optional
         Template shape; default :class:`LVTemplate()`.
+    progress : callable, optional
+        ``progress(fraction)`` during the surface fit, the long step (about one
+        call per 0.1 s); an exception it raises (a cancellation) aborts the build.
 
     Returns
     -------
@@ -171,6 +176,7 @@ def build_model(
         rank=rank,
         seed=seed,
         data_spacing=2 * contours.pixel_spacing,
+        progress=progress,
     )
     lattice = lattice_points(fit, spacing, inset, max_points=MAX_POINTS)
     if len(lattice) < 2 * neighbors:

@@ -18,6 +18,7 @@ moves the two surfaces coherently, so they do not cross.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +88,7 @@ def fit_surfaces(
     data_spacing: float,
     fit_subdivisions: int = 3,
     out_subdivisions: int = 4,
+    progress: Callable[[float], None] | None = None,
 ) -> SurfaceFit:
     """Fit the template's endo/epi surfaces to the contour points.
 
@@ -106,6 +108,9 @@ def fit_surfaces(
         Contour points are thinned to about one per cube of this side, mm.
     fit_subdivisions, out_subdivisions : int
         Template resolution during fitting and of the output surfaces.
+    progress : callable, optional
+        ``progress(fraction)`` after every non-rigid iteration (the bulk of the
+        work), fraction of the iteration budget; an exception it raises aborts.
 
     Returns
     -------
@@ -147,8 +152,10 @@ def fit_surfaces(
     aff = register_affine(**{**coarse, "Y": rig.moved}, max_iter=30, tol=1e-5)
     fine = point_sets(fit_subdivisions, data_spacing)
     fine["Y"] = aff.transform(rig.transform(fine["Y"]))
+    iterations = 150
     non = register_nonrigid(
-        **fine, beta=beta * radius, lam=lam, rank=rank, seed=seed, max_iter=150, tol=1e-5
+        **fine, beta=beta * radius, lam=lam, rank=rank, seed=seed, max_iter=iterations, tol=1e-5,
+        callback=None if progress is None else lambda k: progress(k / iterations),
     )
     stages = {name: _summary(r) for name, r in (("rigid", rig), ("affine", aff), ("nonrigid", non))}
 

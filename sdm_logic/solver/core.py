@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -133,19 +134,22 @@ class SparseDeformableModel:
         lam: float = 1.0,
         basis: np.ndarray | None = None,
         dense: bool | None = None,
+        progress: Callable[[float], None] | None = None,
     ) -> NormalSystem:
         """Factorize the normal matrix for a control set (reusable across :meth:`fit` calls).
 
         ``control_idx``, ``lam`` and ``basis`` are as in :meth:`fit`; ``dense``
         forces (True) or forbids (False) the dense control-space responses,
-        which by default are formed when they fit in memory.
+        which by default are formed when they fit in memory.  ``progress``
+        (``progress(fraction)``, at most every 0.25 s) reports the work; an
+        exception it raises (a cancellation) aborts.
         """
         idx = self._check_control_idx(control_idx)
         lam = _check_positive(lam, "lam")
         basis = self._check_basis(basis, len(idx))
         _check_observability(self._vh[idx], basis)
         with limited_blas():
-            return NormalSystem(self.K, self._vh, idx, basis, lam, self.ridge, dense)
+            return NormalSystem(self.K, self._vh, idx, basis, lam, self.ridge, dense, progress)
 
     def fit(
         self,

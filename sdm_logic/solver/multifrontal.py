@@ -19,6 +19,8 @@ model's matrices: 3-4x faster factorization, 2-2.5x faster many-column solves
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -70,6 +72,28 @@ class _Front:
     update: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     L_oo: np.ndarray | None = None
     L_uo: np.ndarray | None = None
+
+
+PROGRESS_INTERVAL = 0.25
+"""Wall time, s, between two progress reports of a long solver loop."""
+
+
+class Throttle:
+    """Calls ``callback(fraction)`` at most every :data:`PROGRESS_INTERVAL` s (None: never).
+
+    Long loops call it every step; an exception the callback raises (a
+    cancellation) propagates out of the loop.
+    """
+
+    def __init__(self, callback: Callable[[float], None] | None):
+        self.callback = callback
+        self._last = time.monotonic()
+
+    def __call__(self, fraction: float) -> None:
+        if (self.callback is not None
+                and time.monotonic() - self._last >= PROGRESS_INTERVAL):
+            self.callback(fraction)
+            self._last = time.monotonic()
 
 
 def _vertex_cover(cross: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
@@ -194,6 +218,9 @@ class NestedDissectionCholesky:
         Unknowns per point ``b``.
     leaf : int, default LEAF_POINTS
         Points per leaf of the dissection tree.
+    progress : callable, optional
+        ``progress(fraction of fronts eliminated)``, at most every 0.25 s; an
+        exception it raises (a cancellation) aborts the factorization.
 
     Raises
     ------
@@ -203,7 +230,13 @@ class NestedDissectionCholesky:
     """
 
     def __init__(
-        self, A: sp.spmatrix, coords: np.ndarray, *, block: int = 4, leaf: int = LEAF_POINTS
+        self,
+        A: sp.spmatrix,
+        coords: np.ndarray,
+        *,
+        block: int = 4,
+        leaf: int = LEAF_POINTS,
+        progress: Callable[[float], None] | None = None,
     ) -> None:
         n = len(coords)
         if A.shape != (block * n, block * n):
@@ -224,7 +257,8 @@ class NestedDissectionCholesky:
         self._fronts = fronts
         self._symbolic(pattern, rank)
         with limited_blas():
-            self._numeric(sp.csc_matrix(A)[self.perm][:, self.perm].tocsc())
+            self._numeric(sp.csc_matrix(A)[self.perm][:, self.perm].tocsc(),
+                          Throttle(progress))
 
     def _symbolic(self, pattern: sp.csr_matrix, rank: np.ndarray) -> None:
         """Update sets of every front (permuted unknowns), from the point graph."""
@@ -240,12 +274,13 @@ class NestedDissectionCholesky:
             f.update = (b * update_points[-1][:, None] + np.arange(b)).ravel()
             start = stop
 
-    def _numeric(self, A: sp.csc_matrix) -> None:
+    def _numeric(self, A: sp.csc_matrix, progress: Throttle) -> None:
         """Multifrontal elimination of the lower triangle of the permuted matrix ``A``."""
         A = sp.tril(A, format="csc")
         local = np.full(A.shape[0], -1, dtype=np.intp)  # unknown -> row of the current front
         updates: dict[int, np.ndarray] = {}
         for t, f in enumerate(self._fronts):
+            progress(t / len(self._fronts))
             o, u = f.stop - f.start, len(f.update)
             local[f.start : f.stop] = np.arange(o)
             local[f.update] = np.arange(o, o + u)

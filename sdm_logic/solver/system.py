@@ -26,13 +26,15 @@ Eliminating ``T`` leaves the quadratic ``lam u^T (I - H) u`` in
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 
 from ..errors import ObservabilityError, ParameterError
 from ..graph import NeighborGraph
-from .multifrontal import NestedDissectionCholesky
+from .multifrontal import NestedDissectionCholesky, Throttle
 
 __all__ = ["normalise", "build_K", "build_D", "NormalSystem"]
 
@@ -139,6 +141,10 @@ class NormalSystem:
         Ridge relative to the mean diagonal of the normal matrix.
     dense : bool, optional
         Form the dense responses (default: when they fit in ``DENSE_BYTES``).
+    progress : callable, optional
+        ``progress(fraction)`` during the factorization (first half) and the
+        dense responses (second half), at most every 0.25 s; an exception it
+        raises (a cancellation) aborts.
     """
 
     def __init__(
@@ -150,6 +156,7 @@ class NormalSystem:
         lam: float,
         ridge: float,
         dense: bool | None = None,
+        progress: Callable[[float], None] | None = None,
     ) -> None:
         n, m = len(vh), len(control_idx)
         self.n, self.m, self.lam = n, m, lam
@@ -170,7 +177,9 @@ class NormalSystem:
         self.Dc = build_D(vh, control_idx)
         A = (K.T @ K + lam * (self.Dc.T @ self.Dc)).tocsr()
         self.rho = ridge * float(A.diagonal().mean())
-        self._factor = NestedDissectionCholesky(A + self.rho * sp.eye(A.shape[0]), vh[:, :3])
+        half = None if progress is None else (lambda f: progress(0.5 * f))
+        self._factor = NestedDissectionCholesky(A + self.rho * sp.eye(A.shape[0]), vh[:, :3],
+                                                progress=half)
         fits = (m + n) * m * 8 <= DENSE_BYTES
         if dense is None:
             dense = fits
@@ -182,7 +191,8 @@ class NormalSystem:
         self.Gc: np.ndarray | None = None
         self.G: np.ndarray | None = None
         if dense:
-            self._form_responses()
+            self._form_responses(Throttle(None if progress is None
+                                          else lambda f: progress(0.5 + 0.5 * f)))
         self._unseen = bool(np.any(self.mask.sum(axis=1) < 3))
         if self._unseen:
             self._prepare_unseen(basis)
@@ -194,11 +204,12 @@ class NormalSystem:
         """Solve ``A x = b`` for ``b`` of shape (4n, r)."""
         return self._factor.solve(b)
 
-    def _form_responses(self) -> None:
+    def _form_responses(self, progress: Throttle) -> None:
         Gc = np.empty((self.m, self.m))
         G = np.empty((self.n, self.m))
         DcT = self.Dc.T.tocsc()
         for start in range(0, self.m, _CHUNK):
+            progress(start / self.m)
             stop = min(start + _CHUNK, self.m)
             Z = self.lam * self._solve(DcT[:, start:stop].toarray())
             Gc[:, start:stop] = self.Dc @ Z
