@@ -252,3 +252,23 @@ def test_module_logic_loads_an_output_folder_and_replaces_it(tmp_path):
         with pytest.raises(InputError, match="not an SDM mesh sequence"):
             logic.loadResult(str(folder), replace=second.endo_sequence)
         assert app.scene.GetNumberOfNodes() == count
+
+
+def test_panel_states_the_quality_verdict_when_the_folder_has_one(tmp_path):
+    import json
+
+    from slicer_app_stub import load_sdm, slicer_app
+
+    folder = _write_folder(tmp_path / "mouse 2", SyntheticResult(n_frames=FRAMES))
+    with slicer_app(_scene()):
+        sdm = load_sdm(Path(SDMLib.__file__).parents[1] / "SDM.py", "SDM_quality")
+        logic = sdm.SDMLogic()
+        logic.loadResult(str(folder))
+        assert logic.qualityText() == ""  # no summary.json
+        quality = {"verdict": "questionable", "reasons": ["few control points", "late ED"]}
+        (folder / "summary.json").write_text(json.dumps({"quality": quality}), encoding="utf-8")
+        logic.loadResult(str(folder))
+        assert logic.qualityText() == "Quality: questionable (few control points; late ED)"
+        (folder / "summary.json").write_text(json.dumps({"quality": "good"}), encoding="utf-8")
+        logic.loadResult(str(folder))
+        assert logic.qualityText() == ""  # malformed: nothing rather than an error

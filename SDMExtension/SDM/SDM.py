@@ -301,8 +301,10 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                                             replace=node.outputMesh)
             self._shownComponent = node.component
             node.outputMesh = outputs.mesh_sequence
-            self.ui.statusLabel.text = _("Loaded {mesh} from {folder}.").format(
-                mesh=outputs.mesh_sequence.GetName(), folder=folder)
+            self.ui.statusLabel.text = " ".join(filter(None, [
+                _("Loaded {mesh} from {folder}.").format(mesh=outputs.mesh_sequence.GetName(),
+                                                         folder=folder),
+                self.logic.qualityText()]))
 
     def onApplyButton(self) -> None:
         """Run the analysis with a cancellable progress dialog; errors are shown, not swallowed."""
@@ -346,9 +348,11 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                 dialog.close()
             self._shownComponent = node.component
             node.outputMesh = outputs.mesh_sequence
-            self.ui.statusLabel.text = _("Done: {mesh}, {chart} and {peaks}.").format(
-                mesh=outputs.mesh_sequence.GetName(), chart=outputs.chart.GetName(),
-                peaks=outputs.peaks.GetName())
+            self.ui.statusLabel.text = " ".join(filter(None, [
+                _("Done: {mesh}, {chart} and {peaks}.").format(
+                    mesh=outputs.mesh_sequence.GetName(), chart=outputs.chart.GetName(),
+                    peaks=outputs.peaks.GetName()),
+                self.logic.qualityText()]))
 
 
 #
@@ -369,6 +373,8 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     def __init__(self) -> None:
         ScriptedLoadableModuleLogic.__init__(self)
+        self.lastSummary = {}
+        """``summary.json`` content of the last run or loaded folder (``{}`` when unknown)."""
 
     def getParameterNode(self):
         return SDMParameterNode(super().getParameterNode())
@@ -560,6 +566,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         logging.info("SDM: analysing %s (%d planes, %d frames) with %s", study.name,
                      len(study.planes), study.n_frames, params)
         result = analyze(study, params=params, progress=progress)
+        self.lastSummary = self._summary(result)
         first = cineSequence[0] if isinstance(cineSequence, (list, tuple)) else cineSequence
         outputs = SDMLib.add_result(
             slicer.mrmlScene, result, first, name=name or f"SDM {first.GetName()}",
@@ -587,6 +594,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         if replace is not None:
             SDMLib.linked_outputs(replace)
         result = load_result(folder)
+        self.lastSummary = result.summary
         outputs = SDMLib.add_result(
             slicer.mrmlScene, result, None, name=f"SDM {result.name}", component=component,
             sequences_logic=slicer.modules.sequences.logic(), replace=replace)
@@ -616,6 +624,27 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
         phantom = simulate(params or PhantomParameters(), seed=seed)
         return phantom, SDMLib.study_to_scene(slicer.mrmlScene, phantom.study)
+
+    @staticmethod
+    def _summary(result) -> dict:
+        """What ``sdm run`` would write to ``summary.json`` for ``result`` ({} if unavailable)."""
+        from sdm_logic.results import summary_of
+
+        try:
+            return summary_of(result)
+        except Exception as e:  # the panel shows less, the analysis itself succeeded
+            logging.warning("SDM: no summary of the result: %s", e)
+            return {}
+
+    def qualityText(self) -> str:
+        """One line on ``lastSummary["quality"]`` (verdict and reasons), or "" when absent."""
+        quality = self.lastSummary.get("quality") if isinstance(self.lastSummary, dict) else None
+        if not isinstance(quality, dict) or not isinstance(quality.get("verdict"), str):
+            return ""
+        reasons = quality.get("reasons")
+        reasons = [str(r) for r in reasons] if isinstance(reasons, list) else []
+        text = _("Quality: {verdict}").format(verdict=quality["verdict"])
+        return text + (" (" + "; ".join(reasons) + ")" if reasons else "")
 
     @staticmethod
     def _show(outputs) -> None:
