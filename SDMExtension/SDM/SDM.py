@@ -9,6 +9,7 @@ first use, after asking, never at import time.
 import importlib.util
 import logging
 import os
+import sys
 from typing import Annotated, Union
 
 import slicer
@@ -33,11 +34,18 @@ from slicer.util import VTKObservationMixin
 METHODS = ("l1l2", "l1", "ldm")
 """Motion models: SDM with L1+L2 norms (Eq. 5), SDM with L1 norm (Eq. 4), L2 model (Eq. 3)."""
 
+LONG_AXIS_CINES = 4
+"""Long-axis cines the panel takes (e.g. 2-, 3- and 4-chamber views)."""
+
 COMPONENTS = ("Err", "Ecc", "Ell", "Erc", "Erl", "Ecl")
 """Strain components of the output meshes (same names as ``SDMLib.STRAIN_COMPONENTS``)."""
 
-# typing.Union rather than "|": the parameter node wrapper of older Slicer releases needs it
-LabelsNode = Union[vtkMRMLLabelMapVolumeNode, vtkMRMLSegmentationNode]  # noqa: UP007
+# None is a member: a node parameter starts empty, and the wrapper writes every default on
+# construction (a union without None refuses it and the panel cannot open).
+LabelsNode = Union[vtkMRMLLabelMapVolumeNode, vtkMRMLSegmentationNode, None]  # noqa: UP007
+
+DOCUMENTATION = "https://github.com/sdm-developers/SDM#use-in-3d-slicer"
+"""The README section on the module (also the extension's homepage)."""
 
 PAPER = (
     "Y. Yu, S. Zhang, J. Huang, D. Metaxas and L. Axel, <i>Sparse Deformable Models with "
@@ -59,7 +67,7 @@ class SDM(ScriptedLoadableModule):
         self.parent.title = _("Sparse Deformable Models (SDM)")
         self.parent.categories = [translate("qSlicerAbstractCoreModule", "Cardiac")]
         self.parent.dependencies = ["Sequences", "Segmentations", "Markups", "Plots"]
-        self.parent.contributors = ["SDM developers"]
+        self.parent.contributors = ["SDM developers (Sparse Deformable Models project)"]
         self.parent.helpText = _(
             "Measures left-ventricular myocardial strain from grid-tagged cine MRI. Tag "
             "intersections and tag lines are tracked in every plane, a meshless model of the "
@@ -69,12 +77,68 @@ class SDM(ScriptedLoadableModule):
             "Select the tagged cine (a volume sequence), its end-diastolic labels and optionally "
             "the RV insertion point and long-axis cines, then click Apply. The strain mesh plays "
             "with the cine in the sequence browser; curves and peak strains are in the plot and "
-            "table views."
-        )
+            "table views. See the <a href=\"{docs}\">documentation</a> for the inputs, the "
+            "outputs and a step-by-step example."
+        ).format(docs=DOCUMENTATION)
         self.parent.acknowledgementText = _(
             "Implements the method of {paper} The module follows the 3D Slicer scripted-module "
             "conventions."
         ).format(paper=PAPER)
+        slicer.app.connect("startupCompleted()", registerSampleData)
+
+
+def registerSampleData() -> None:
+    """Offer the simulated tagged mouse phantom in the Sample Data module (made, not downloaded)."""
+    import SampleData
+
+    SampleData.SampleDataLogic.registerCustomSampleDataSource(
+        category="Cardiac strain (SDM)", sampleName="SDM tagged mouse phantom",
+        thumbnailFileName=os.path.join(os.path.dirname(__file__), "Resources", "Icons", "SDM.png"),
+        uris=[], fileNames=[], nodeNames=[],
+        customDownloader=lambda source: _loadPhantomWithDisplay(),
+    )
+
+
+def _loadPhantomWithDisplay() -> None:
+    with slicer.util.tryWithErrorDisplay(_("Cannot make the SDM phantom."), waitCursor=True):
+        logic = SDMLogic()
+        if logic.ensureDependencies():
+            logic.loadPhantom()
+            slicer.util.selectModule("SDM")
+
+
+class SDMFileReader:
+    """Loads an SDM output folder when its ``mesh/frame.pvd`` is dropped or opened."""
+
+    def __init__(self, parent):
+        self.parent = parent
+
+    def description(self):
+        return _("SDM result")
+
+    def fileType(self):
+        return "SDMResult"
+
+    def extensions(self):
+        return [_("SDM result") + " (frame.pvd)"]
+
+    def canLoadFile(self, filePath):
+        mesh = os.path.dirname(os.path.abspath(filePath))
+        return (os.path.basename(filePath) == "frame.pvd" and os.path.basename(mesh) == "mesh"
+                and os.path.isfile(os.path.join(mesh, os.pardir, "endo", "endo.pvd")))
+
+    def load(self, properties):
+        folder = os.path.dirname(os.path.dirname(os.path.abspath(properties["fileName"])))
+        logic = SDMLogic()
+        if not logic.ensureDependencies():
+            return False
+        try:
+            outputs = logic.loadResult(folder)
+        except Exception as e:  # the reader reports through its return value and the log
+            logging.error("SDM: cannot load %s: %s", folder, e)
+            return False
+        self.parent.loadedNodes = [outputs.mesh_sequence.GetID()]
+        return True
 
 
 #
@@ -89,7 +153,7 @@ class SDMParameterNode:
     cineSequence - short-axis tagged cine (volume sequence), frame 0 = end-diastole.
     labels - ED labels on the cine grid (label map or segmentation).
     rvInsertion - optional anterior RV insertion point (first control point).
-    longAxis1/2, longAxis1Labels/longAxis2Labels - optional long-axis cines and their labels.
+    longAxis1..4, longAxis1Labels..longAxis4Labels - optional long-axis cines and their labels.
     method, lam, gamma - motion model, data weight, sparsity threshold in mm (0 = automatic).
     frameInterval - s between frames; 0 = take times from the sequence index.
     neighbors, spacing, groupSparsity - meshless graph size, point spacing in mm (0 = automatic)
@@ -106,6 +170,10 @@ class SDMParameterNode:
     longAxis1Labels: LabelsNode
     longAxis2: vtkMRMLSequenceNode
     longAxis2Labels: LabelsNode
+    longAxis3: vtkMRMLSequenceNode
+    longAxis3Labels: LabelsNode
+    longAxis4: vtkMRMLSequenceNode
+    longAxis4Labels: LabelsNode
     method: Annotated[str, Choice(list(METHODS))] = "l1l2"
     lam: Annotated[float, WithinRange(0.01, 100.0)] = 10.0
     gamma: Annotated[float, WithinRange(0.0, 100.0)] = 0.0
@@ -145,6 +213,7 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         self.addObserver(slicer.mrmlScene, slicer.mrmlScene.StartCloseEvent, self.onSceneStartClose)
         self.addObserver(slicer.mrmlScene, slicer.mrmlScene.EndCloseEvent, self.onSceneEndClose)
         self.ui.applyButton.connect("clicked(bool)", self.onApplyButton)
+        self.ui.loadResultButton.connect("clicked(bool)", self.onLoadResultButton)
         self.initializeParameterNode()
 
     def cleanup(self) -> None:
@@ -203,6 +272,40 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                                                  waitCursor=True):
                 self.logic.showComponent(node.outputMesh, node.component)
 
+    def _shortAxisInput(self):
+        """The SA cine, or the list of per-slice SA cines when more slices are checked."""
+        first = self._parameterNode.cineSequence
+        more = [n for n in self.ui.moreSliceSelector.checkedNodes() if n is not first]
+        return [first, *more] if more else first
+
+    def _longAxisInputs(self) -> list:
+        """(cine, labels) of each long-axis cine selected (up to 4)."""
+        node = self._parameterNode
+        pairs = [(getattr(node, f"longAxis{k}"), getattr(node, f"longAxis{k}Labels"))
+                 for k in range(1, LONG_AXIS_CINES + 1)]
+        return [(cine, labels) for cine, labels in pairs if cine]
+
+    def onLoadResultButton(self) -> None:
+        """Rebuild the scene of an ``sdm run``/``sdm demo`` output folder (replacing the Result)."""
+        import qt
+
+        folder = qt.QFileDialog.getExistingDirectory(
+            slicer.util.mainWindow(), _("Choose an SDM output folder (it holds mesh/frame.pvd)"))
+        if not folder:
+            return
+        with slicer.util.tryWithErrorDisplay(_("Cannot load this SDM result."), waitCursor=True):
+            if not self.logic.ensureDependencies():
+                return
+            node = self._parameterNode
+            outputs = self.logic.loadResult(folder, component=node.component,
+                                            replace=node.outputMesh)
+            self._shownComponent = node.component
+            node.outputMesh = outputs.mesh_sequence
+            self.ui.statusLabel.text = " ".join(filter(None, [
+                _("Loaded {mesh} from {folder}.").format(mesh=outputs.mesh_sequence.GetName(),
+                                                         folder=folder),
+                self.logic.qualityText()]))
+
     def onApplyButton(self) -> None:
         """Run the analysis with a cancellable progress dialog; errors are shown, not swallowed."""
         with slicer.util.tryWithErrorDisplay(_("SDM analysis failed."), waitCursor=True):
@@ -226,16 +329,14 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
             self.ui.statusLabel.text = _("Running...")
             try:
                 outputs = self.logic.run(
-                    node.cineSequence, node.labels,
-                    longAxis=[(cine, labels) for cine, labels in (
-                        (node.longAxis1, node.longAxis1Labels),
-                        (node.longAxis2, node.longAxis2Labels)) if cine],
+                    self._shortAxisInput(), node.labels,
+                    longAxis=self._longAxisInputs(),
                     rvInsertion=node.rvInsertion,
                     method=node.method, lam=node.lam, gamma=node.gamma or None,
                     frameInterval=node.frameInterval or None, neighbors=node.neighbors,
                     spacing=node.spacing or None, groupSparsity=node.groupSparsity,
                     myocardiumLabel=node.myocardiumLabel, bloodPoolLabel=node.bloodPoolLabel,
-                    component=node.component, progress=progress,
+                    component=node.component, progress=progress, replace=node.outputMesh,
                 )
             except CancelledError:
                 self.ui.statusLabel.text = _("Cancelled; no output was added.")
@@ -247,9 +348,11 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                 dialog.close()
             self._shownComponent = node.component
             node.outputMesh = outputs.mesh_sequence
-            self.ui.statusLabel.text = _("Done: {mesh}, {chart} and {peaks}.").format(
-                mesh=outputs.mesh_sequence.GetName(), chart=outputs.chart.GetName(),
-                peaks=outputs.peaks.GetName())
+            self.ui.statusLabel.text = " ".join(filter(None, [
+                _("Done: {mesh}, {chart} and {peaks}.").format(
+                    mesh=outputs.mesh_sequence.GetName(), chart=outputs.chart.GetName(),
+                    peaks=outputs.peaks.GetName()),
+                self.logic.qualityText()]))
 
 
 #
@@ -270,6 +373,8 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     def __init__(self) -> None:
         ScriptedLoadableModuleLogic.__init__(self)
+        self.lastSummary = {}
+        """``summary.json`` content of the last run or loaded folder (``{}`` when unknown)."""
 
     def getParameterNode(self):
         return SDMParameterNode(super().getParameterNode())
@@ -289,7 +394,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     @staticmethod
     def sdmLogicSource():
-        """Folder of the sdm_logic source checkout this module belongs to, or None."""
+        """Repository root when this module runs from an SDM source checkout, else None."""
         root = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir, os.pardir))
         marker = os.path.join(root, "pyproject.toml")
         if os.path.isfile(marker) and os.path.isdir(os.path.join(root, "sdm_logic")):
@@ -298,7 +403,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     @staticmethod
     def _packaging():
-        """``slicer.packaging`` (Slicer's pip helpers) when this Slicer has it, else None."""
+        """``slicer.packaging`` (Slicer's pip helpers, Slicer >= 5.12) when present, else None."""
         try:
             import slicer.packaging
         except ImportError:
@@ -322,40 +427,48 @@ class SDMLogic(ScriptedLoadableModuleLogic):
                 missing.append(requirement)
         return missing
 
-    def ensureDependencies(self, *, ask: bool = True) -> bool:
-        """Install sdm_logic and its requirements if missing, after the user agrees.
+    def _findSdmLogic(self) -> None:
+        """Make ``sdm_logic`` importable: bundled with the extension, else a source checkout."""
+        if sys.version_info < (3, 10):  # noqa: UP036 - SDM.py loads in older Slicer to say so
+            raise RuntimeError(
+                f"SDM needs 3D Slicer 5.10 or later (Python >= 3.10); this Slicer runs Python "
+                f"{sys.version.split()[0]}. Install a newer Slicer.")
+        if importlib.util.find_spec("sdm_logic") is not None:
+            return
+        source = self.sdmLogicSource()
+        if source is None:
+            raise RuntimeError(
+                "sdm_logic is missing from this SDM installation (it ships next to SDM.py); "
+                "reinstall the SDM extension from the Extensions Manager")
+        sys.path.insert(0, source)
+        importlib.invalidate_caches()
 
+    def ensureDependencies(self, *, ask: bool = True) -> bool:
+        """Find sdm_logic and install its missing requirements, after the user agrees.
+
+        ``sdm_logic`` itself ships with the extension (a module loaded from a
+        source checkout uses the checkout's copy); only its third-party
+        requirements (``Resources/requirements.txt``) may need installing.
         Returns False when the user declines.  Raises when sdm_logic cannot be
         found or installation fails.
         """
+        self._findSdmLogic()
         missing = self._missing(self.requirements())
-        needLogic = importlib.util.find_spec("sdm_logic") is None
-        if not missing and not needLogic:
+        if not missing:
             return True
-        source = self.sdmLogicSource() if needLogic else None
-        if needLogic and source is None:
-            raise RuntimeError(
-                "sdm_logic is not installed and this module is not inside an SDM source checkout. "
-                "Install it in Slicer's Python console: slicer.util.pip_install('<path or URL of "
-                "the SDM repository>')"
-            )
-        items = missing + ([f"sdm_logic (from {source})"] if needLogic else [])
         if ask and not slicer.util.confirmOkCancelDisplay(
             _("SDM needs these Python packages, which will now be installed into Slicer's "
-              "Python environment:") + "\n\n" + "\n".join(items),
+              "Python environment:") + "\n\n" + "\n".join(missing),
             windowTitle=_("SDM - Install Python packages"),
         ):
             return False
-        if missing:
-            packaging = self._packaging()
-            if packaging is not None and hasattr(packaging, "pip_ensure"):
-                packaging.pip_ensure(missing, prompt_install=False, requester=self.REQUESTER,
-                                     skip_in_testing=False)
-            else:
-                slicer.util.pip_install(list(missing))  # a list: each item is one argument
-        if needLogic:
-            slicer.util.pip_install(["--no-deps", source])
-            importlib.invalidate_caches()
+        packaging = self._packaging()
+        if packaging is not None and hasattr(packaging, "pip_ensure"):
+            packaging.pip_ensure(missing, prompt_install=False, requester=self.REQUESTER,
+                                 skip_in_testing=False)
+        else:
+            slicer.util.pip_install(list(missing))  # a list: each item is one argument
+        importlib.invalidate_caches()
         return True
 
     # -- analysis ------------------------------------------------------------
@@ -390,15 +503,18 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     def run(self, cineSequence, labels, *, longAxis=(), rvInsertion=None, method="l1l2", lam=10.0,
             gamma=None, frameInterval=None, neighbors=12, spacing=None, groupSparsity=False,
-            myocardiumLabel=2, bloodPoolLabel=3, component="Ecc", name=None, progress=None):
+            myocardiumLabel=2, bloodPoolLabel=3, component="Ecc", name=None, progress=None,
+            replace=None):
         """Analyse a tagged cine and add the results to the scene.
 
         Parameters
         ----------
-        cineSequence : vtkMRMLSequenceNode
-            Short-axis tagged cine (scalar volumes), frame 0 = end-diastole.
-        labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode
-            ED myocardium/blood pool on the cine grid.
+        cineSequence : vtkMRMLSequenceNode or list of vtkMRMLSequenceNode
+            Short-axis tagged cine (scalar volumes), frame 0 = end-diastole, or
+            one sequence per SA slice (base to apex; the first indexes the outputs).
+        labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode, or a list
+            ED myocardium/blood pool on the cine grid (one per per-slice cine,
+            or one segmentation for all).
         longAxis : sequence of vtkMRMLSequenceNode or (sequence, labels) pairs
             Optional long-axis cines.
         rvInsertion : vtkMRMLMarkupsFiducialNode, optional
@@ -422,6 +538,9 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         progress : callable, optional
             ``progress(fraction, message) -> bool``; returning False cancels
             (``sdm_logic.errors.CancelledError`` is raised, nothing is added).
+        replace : vtkMRMLSequenceNode, optional
+            Mesh sequence of an earlier run: its nodes are replaced by the new
+            ones (refused before the analysis when it is not an SDM result).
 
         Returns
         -------
@@ -436,6 +555,8 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if replace is not None:
+            SDMLib.linked_outputs(replace)
         study = self.studyFromNodes(
             cineSequence, labels, longAxis=longAxis, rvInsertion=rvInsertion,
             frameInterval=frameInterval, myocardiumLabel=myocardiumLabel,
@@ -445,12 +566,85 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         logging.info("SDM: analysing %s (%d planes, %d frames) with %s", study.name,
                      len(study.planes), study.n_frames, params)
         result = analyze(study, params=params, progress=progress)
+        self.lastSummary = self._summary(result)
+        first = cineSequence[0] if isinstance(cineSequence, (list, tuple)) else cineSequence
         outputs = SDMLib.add_result(
-            slicer.mrmlScene, result, cineSequence, name=name or f"SDM {cineSequence.GetName()}",
+            slicer.mrmlScene, result, first, name=name or f"SDM {first.GetName()}",
             component=component, sequences_logic=slicer.modules.sequences.logic(),
+            replace=replace,
         )
         self._show(outputs)
         return outputs
+
+    def loadResult(self, folder, *, component="Ecc", replace=None):
+        """Add an ``sdm run``/``sdm demo`` output folder to the scene, as :meth:`run` does.
+
+        The meshes, surfaces and strain curves are read from ``folder``
+        (``mesh/frame.pvd``, ``endo/``, ``epi/``); the sequences play in their
+        own browser, indexed by the frame times.
+
+        Returns
+        -------
+        SDMLib.SDMOutputs
+        """
+        import SDMLib
+
+        from sdm_logic.loaded import load_result
+
+        if replace is not None:
+            SDMLib.linked_outputs(replace)
+        result = load_result(folder)
+        self.lastSummary = result.summary
+        outputs = SDMLib.add_result(
+            slicer.mrmlScene, result, None, name=f"SDM {result.name}", component=component,
+            sequences_logic=slicer.modules.sequences.logic(), replace=replace)
+        self._show(outputs)
+        return outputs
+
+    def loadPhantom(self, params=None, *, seed: int = 0):
+        """Simulate the tagged phantom and add it to the scene as the module's inputs.
+
+        Parameters
+        ----------
+        params : sdm_logic.phantom.PhantomParameters, optional
+            Default: the built-in mouse phantom.
+        seed : int
+            Seed of the image noise.
+
+        Returns
+        -------
+        phantom : sdm_logic.phantom.Phantom
+            With the ground-truth motion.
+        nodes : SDMLib.StudyNodes
+            SA cine and labels, LA cines with their labels, RV insertion point.
+        """
+        import SDMLib
+
+        from sdm_logic.phantom import PhantomParameters, simulate
+
+        phantom = simulate(params or PhantomParameters(), seed=seed)
+        return phantom, SDMLib.study_to_scene(slicer.mrmlScene, phantom.study)
+
+    @staticmethod
+    def _summary(result) -> dict:
+        """What ``sdm run`` would write to ``summary.json`` for ``result`` ({} if unavailable)."""
+        from sdm_logic.results import summary_of
+
+        try:
+            return summary_of(result)
+        except Exception as e:  # the panel shows less, the analysis itself succeeded
+            logging.warning("SDM: no summary of the result: %s", e)
+            return {}
+
+    def qualityText(self) -> str:
+        """One line on ``lastSummary["quality"]`` (verdict and reasons), or "" when absent."""
+        quality = self.lastSummary.get("quality") if isinstance(self.lastSummary, dict) else None
+        if not isinstance(quality, dict) or not isinstance(quality.get("verdict"), str):
+            return ""
+        reasons = quality.get("reasons")
+        reasons = [str(r) for r in reasons] if isinstance(reasons, list) else []
+        text = _("Quality: {verdict}").format(verdict=quality["verdict"])
+        return text + (" (" + "; ".join(reasons) + ")" if reasons else "")
 
     @staticmethod
     def _show(outputs) -> None:
@@ -486,25 +680,8 @@ class SDMTest(ScriptedLoadableModuleTest):
     def _phantomScene(self):
         logic = SDMLogic()
         self.assertTrue(logic.ensureDependencies(ask=False))
-        import SDMLib
-
-        from sdm_logic.phantom import PhantomParameters, simulate
-
-        phantom = simulate(PhantomParameters(), seed=0)
-        study = phantom.study
-        scene = slicer.mrmlScene
-        cine = SDMLib.sequence_from_planes(scene, study.sa_planes, study.frame_times,
-                                           name="SA cine")
-        labels = SDMLib.labelmap_from_planes(scene, study.sa_planes, name="SA labels")
-        longAxis = []
-        for k, plane in enumerate(study.la_planes, start=1):
-            longAxis.append((
-                SDMLib.sequence_from_planes(scene, [plane], study.frame_times, name=f"LA{k} cine"),
-                SDMLib.labelmap_from_planes(scene, [plane], name=f"LA{k} labels"),
-            ))
-        rv = scene.AddNewNodeByClass("vtkMRMLMarkupsFiducialNode", "RV insertion")
-        rv.AddControlPoint(*SDMLib.flip_points(study.rv_insertion))
-        return logic, phantom, cine, labels, longAxis, rv
+        phantom, nodes = logic.loadPhantom()
+        return logic, phantom, nodes.cine, nodes.labels, nodes.long_axis, nodes.rv_insertion
 
     def test_phantom_end_to_end(self):
         import numpy as np

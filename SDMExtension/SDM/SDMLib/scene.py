@@ -17,32 +17,40 @@ from sdm_logic.errors import InputError
 from sdm_logic.imageio import BLOOD_POOL, MYOCARDIUM, CineStudy
 
 from .charts import (
+    chart_series,
     curve_rows,
     curves_table,
     peaks_table,
     select_chart_component,
     strain_chart,
 )
-from .coords import LPS_FROM_RAS, node_to_world, numpy_to_matrix
+from .coords import LPS_FROM_RAS, flip_points, node_to_world, numpy_to_matrix
 from .inputs import (
+    labelmap_from_planes,
     labels_from_labelmap,
     labels_from_segmentation,
     planes_from_sequence,
     rv_insertion_from_markups,
+    sequence_from_planes,
     volume_grid,
 )
 from .outputs import (
+    color_legend,
     find_browser,
     model_sequence,
+    put_in_folder,
+    remove_nodes,
     show_component,
     strain_color_table,
     synchronize,
 )
 
-__all__ = ["SDMOutputs", "study_from_nodes", "add_result", "select_component"]
+__all__ = ["SDMOutputs", "StudyNodes", "study_to_scene", "study_from_nodes", "add_result",
+           "select_component", "remove_result", "linked_outputs"]
 
-_LINKS = ("SDM.Endocardium", "SDM.Epicardium", "SDM.Chart")
-"""Attributes of the mesh sequence naming the IDs of the other outputs of its analysis."""
+LINKS = {"endo_sequence": "sdmEndocardium", "epi_sequence": "sdmEpicardium",
+         "curves": "sdmCurves", "peaks": "sdmPeaks", "chart": "sdmChart"}
+"""Node reference roles from the mesh sequence to the other outputs of its analysis."""
 
 
 @dataclass
@@ -60,10 +68,13 @@ class SDMOutputs:
     curves: object
     peaks: object
     chart: object
+    legend: object | None = None
+    folder: int = 0
+    """Subject hierarchy folder item holding the nodes of this analysis (0 = none)."""
 
     def nodes(self) -> list:
         """All output nodes (proxies included when they exist)."""
-        return [n for n in vars(self).values() if n is not None]
+        return [n for k, n in vars(self).items() if n is not None and k != "folder"]
 
 
 def _cine_to_world(scene, sequence) -> np.ndarray:
@@ -109,6 +120,62 @@ def _plane_labels(scene, sequence, labels_node, planes, to_world, export, labels
         plane.labels = array[k]
 
 
+@dataclass
+class StudyNodes:
+    """The input nodes of one study (what :func:`study_from_nodes` reads)."""
+
+    cine: object
+    labels: object
+    long_axis: list
+    rv_insertion: object | None
+
+
+def study_to_scene(scene, study: CineStudy, *, name: str = "") -> StudyNodes:
+    """Put a study in the scene as Slicer's inputs: volume sequences, label maps, an RV point.
+
+    Parameters
+    ----------
+    scene : vtkMRMLScene
+    study : CineStudy
+        SA planes become one volume sequence (slices stacked) with its label
+        map; each LA plane its own sequence and label map.
+    name : str
+        Prefix of the node names (``"<name>SA cine"``, ``"<name>LA1 labels"`` ...).
+
+    Returns
+    -------
+    StudyNodes
+    """
+    times = study.frame_times
+    cine = sequence_from_planes(scene, study.sa_planes, times, name=f"{name}SA cine")
+    labels = labelmap_from_planes(scene, study.sa_planes, name=f"{name}SA labels")
+    long_axis = [(sequence_from_planes(scene, [p], times, name=f"{name}LA{k} cine"),
+                  labelmap_from_planes(scene, [p], name=f"{name}LA{k} labels"))
+                 for k, p in enumerate(study.la_planes, start=1)]
+    rv = None
+    if study.rv_insertion is not None:
+        rv = scene.AddNewNodeByClass("vtkMRMLMarkupsFiducialNode", f"{name}RV insertion")
+        rv.AddControlPoint(*flip_points(np.asarray(study.rv_insertion, float)))
+    return StudyNodes(cine, labels, long_axis, rv)
+
+
+def _cine_planes(scene, sequence, labels_node, kind_name, times, export, values,
+                 frame_interval):
+    """Planes (with ED labels when given) of one cine; its frame times must equal ``times``."""
+    kind, name = kind_name
+    to_world = _cine_to_world(scene, sequence)
+    planes, found = planes_from_sequence(sequence, kind=kind, name=name, to_world=to_world,
+                                         frame_interval=frame_interval)
+    if times is not None and (found.shape != times.shape
+                              or not np.allclose(found, times, atol=1e-6)):
+        raise InputError(
+            f"cine '{sequence.GetName()}' has {found.size} frames at other times than the first "
+            f"short-axis cine ({times.size} frames); all cines must share frames")
+    if labels_node is not None:
+        _plane_labels(scene, sequence, labels_node, planes, to_world, export, values)
+    return planes, found
+
+
 def study_from_nodes(
     scene,
     cine,
@@ -127,10 +194,13 @@ def study_from_nodes(
     Parameters
     ----------
     scene : vtkMRMLScene
-    cine : vtkMRMLSequenceNode
-        Short-axis cine, a sequence of scalar volumes (slices base to apex).
-    labels : vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode
-        ED myocardium (and blood pool) on the cine grid.
+    cine : vtkMRMLSequenceNode or list of vtkMRMLSequenceNode
+        Short-axis cine, a sequence of scalar volumes (slices base to apex), or
+        one sequence per SA slice (2D+t each, as many exports give), base to apex.
+    labels : labels node or list of labels nodes
+        ED myocardium (and blood pool) on the cine grid: a
+        vtkMRMLLabelMapVolumeNode or vtkMRMLSegmentationNode, or one per SA
+        cine (a single segmentation serves every per-slice cine).
     long_axis : sequence of (vtkMRMLSequenceNode, labels node or None)
         Optional long-axis cines with their ED labels.
     rv_insertion : vtkMRMLMarkupsNode, optional
@@ -149,28 +219,25 @@ def study_from_nodes(
         SA planes then LA planes, LPS geometry, frame 0 = ED.
     """
     values = (myocardium_label, blood_pool_label)
-    to_world = _cine_to_world(scene, cine)
-    planes, times = planes_from_sequence(
-        cine, kind="SA", name="SA", to_world=to_world, frame_interval=frame_interval
-    )
-    _plane_labels(scene, cine, labels, planes, to_world, export, values)
+    sa = list(cine) if isinstance(cine, (list, tuple)) else [cine]
+    sa_labels = list(labels) if isinstance(labels, (list, tuple)) else [labels] * len(sa)
+    if not sa or len(sa_labels) != len(sa) or any(n is None for n in sa_labels):
+        raise InputError(
+            f"{len(sa)} short-axis cines but {len(sa_labels)} labels nodes; give one labels node "
+            "per cine, or one segmentation for all")
+    planes, times = [], None
+    for k, (sequence, sa_label) in enumerate(zip(sa, sa_labels, strict=True), start=1):
+        found, times = _cine_planes(scene, sequence, sa_label, ("SA", "SA" if len(sa) == 1
+                                    else f"SA{k}"), times, export, values, frame_interval)
+        planes.extend(found)
     for k, (sequence, la_labels) in enumerate(long_axis, start=1):
-        la_world = _cine_to_world(scene, sequence)
-        la_planes, la_times = planes_from_sequence(
-            sequence, kind="LA", name=f"LA{k}", to_world=la_world, frame_interval=frame_interval
-        )
-        if la_times.shape != times.shape or not np.allclose(la_times, times, atol=1e-6):
-            raise InputError(
-                f"long-axis cine '{sequence.GetName()}' has {la_times.size} frames at other times "
-                f"than the short-axis cine ({times.size} frames); all cines must share frames"
-            )
-        if la_labels is not None:
-            _plane_labels(scene, sequence, la_labels, la_planes, la_world, export, values)
-        planes.extend(la_planes)
+        found, _ = _cine_planes(scene, sequence, la_labels, ("LA", f"LA{k}"), times, export,
+                                values, frame_interval)
+        planes.extend(found)
     rv = rv_insertion_from_markups(rv_insertion) if rv_insertion is not None else None
     return CineStudy(
-        planes, times, rv, myocardium_label, blood_pool_label, name or cine.GetName(),
-        {"source": "3D Slicer", "cine": cine.GetName()},
+        planes, times, rv, myocardium_label, blood_pool_label, name or sa[0].GetName(),
+        {"source": "3D Slicer", "cine": ", ".join(c.GetName() for c in sa)},
     )
 
 
@@ -182,6 +249,7 @@ def add_result(
     name: str = "SDM",
     component: str = "Ecc",
     sequences_logic=None,
+    replace=None,
 ) -> SDMOutputs:
     """Put an analysis result in the scene, playing with the cine.
 
@@ -192,73 +260,152 @@ def add_result(
         Used through ``frame_grids()`` (per-frame ``vtkUnstructuredGrid``, LPS),
         ``surfaces()`` (per-frame endocardial and epicardial ``vtkPolyData``
         lists, LPS) and ``curves`` (``StrainCurves``, see :func:`charts.curve_rows`).
-    cine : vtkMRMLSequenceNode
-        The analysed cine; its index values index the output sequences.
+    cine : vtkMRMLSequenceNode or None
+        The analysed cine; its index values index the output sequences, which
+        play in its browser.  None (a result loaded from disk): the frame
+        times (``result.frame_times``, s) index them, in a new browser.
     name : str
-        Prefix of the node names.
+        Prefix of the node names and name of the subject hierarchy folder.
     component : str
         Strain component shown first.
     sequences_logic : vtkSlicerSequencesLogic, optional
         Creates the proxy (displayed) nodes immediately.
+    replace : vtkMRMLSequenceNode, optional
+        Mesh sequence of an earlier :func:`add_result`: its outputs are removed
+        once the new ones are in the scene (a re-run replaces its own nodes).
 
     Returns
     -------
     SDMOutputs
+        The mesh sequence references the other outputs (roles :data:`LINKS`),
+        so the links survive a scene save and load.
     """
+    if replace is not None:
+        linked_outputs(replace)  # refuse a node that is not an SDM result before adding anything
     grids = list(result.frame_grids())
-    count = cine.GetNumberOfDataNodes()
-    if len(grids) != count:
-        raise InputError(f"the result has {len(grids)} frames but cine '{cine.GetName()}' {count}")
-    index = [cine.GetNthIndexValue(f) for f in range(count)]
-    unit = (cine.GetIndexName(), cine.GetIndexUnit())
+    index, unit = _frame_index(result, cine, len(grids))
     endo, epi = result.surfaces()
-    mesh_seq = model_sequence(scene, grids, index, name=f"{name} mesh", active_scalar=component,
-                              index_name=unit[0], index_unit=unit[1])
-    endo_seq = model_sequence(scene, list(endo), index, name=f"{name} endocardium",
-                              active_scalar=component, index_name=unit[0], index_unit=unit[1])
-    epi_seq = model_sequence(scene, list(epi), index, name=f"{name} epicardium",
-                             active_scalar=component, index_name=unit[0], index_unit=unit[1])
-    browser = synchronize(scene, cine, [mesh_seq, endo_seq, epi_seq],
-                          sequences_logic=sequences_logic)
+    sequences = [model_sequence(scene, list(meshes), index, name=f"{name} {part}",
+                                active_scalar=component, **unit)
+                 for meshes, part in ((grids, "mesh"), (endo, "endocardium"), (epi, "epicardium"))]
+    primary = cine if cine is not None else sequences[0]
+    browser = synchronize(scene, primary, sequences, sequences_logic=sequences_logic)
     colors = strain_color_table(scene)
-    sequences = (mesh_seq, endo_seq, epi_seq)
     proxies = [browser.GetProxyNode(s) for s in sequences]
     for proxy, sequence, visible in zip(proxies, sequences, (1, 0, 0), strict=True):
         if proxy is not None:
             show_component(proxy, sequence, colors, component)
             proxy.GetDisplayNode().SetVisibility(visible)
+    legend = color_legend(scene, proxies[0], component) if proxies[0] is not None else None
     table, rows = curve_rows(result.curves)
     curves = curves_table(scene, table, name=f"{name} strain curves")
     peaks = peaks_table(scene, rows, name=f"{name} peak strains")
     chart = strain_chart(scene, curves, name=f"{name} strain", component=component)
-    for attribute, node in zip(_LINKS, (endo_seq, epi_seq, chart), strict=True):
-        mesh_seq.SetAttribute(attribute, node.GetID())
-    return SDMOutputs(mesh_seq, endo_seq, epi_seq, browser, *proxies, colors, curves, peaks, chart)
+    out = SDMOutputs(*sequences, browser, *proxies, colors, curves, peaks, chart, legend)
+    for attribute, role in LINKS.items():
+        sequences[0].SetNodeReferenceID(role, getattr(out, attribute).GetID())
+    out.folder = _folder(scene, name, [*sequences, *proxies, curves, peaks, chart,
+                                       *chart_series(chart)])
+    if replace is not None:
+        remove_result(scene, replace)
+    return out
+
+
+def _frame_index(result, cine, frames: int) -> tuple[list[str], dict]:
+    """Index values and index name/unit of the output sequences."""
+    if cine is None:
+        times = np.asarray(result.frame_times, float)
+        if times.shape != (frames,):
+            raise InputError(f"the result has {frames} frames but {times.size} frame times")
+        return [repr(float(t)) for t in times], {"index_name": "time", "index_unit": "s"}
+    count = cine.GetNumberOfDataNodes()
+    if frames != count:
+        raise InputError(f"the result has {frames} frames but cine '{cine.GetName()}' {count}")
+    index = [cine.GetNthIndexValue(f) for f in range(count)]
+    return index, {"index_name": cine.GetIndexName(), "index_unit": cine.GetIndexUnit()}
+
+
+def _folder(scene, name: str, nodes: Sequence) -> int:
+    """A new subject hierarchy folder under the scene holding ``nodes``; its item ID."""
+    hierarchy = scene.GetSubjectHierarchyNode()
+    folder = hierarchy.CreateFolderItem(hierarchy.GetSceneItemID(), name)
+    for node in nodes:
+        if node is not None:
+            put_in_folder(scene, folder, node)
+    return folder
+
+
+def linked_outputs(mesh_sequence) -> dict:
+    """The other outputs of the analysis of ``mesh_sequence``, by ``SDMOutputs`` field name.
+
+    Raises
+    ------
+    InputError
+        When ``mesh_sequence`` is not the mesh sequence of an :func:`add_result`
+        (or one of its outputs was deleted).
+    """
+    linked = {attribute: mesh_sequence.GetNodeReference(role) for attribute, role in LINKS.items()}
+    if any(node is None for node in linked.values()):
+        raise InputError(
+            f"'{mesh_sequence.GetName()}' is not an SDM mesh sequence (its linked outputs are "
+            "missing); choose the mesh sequence an SDM run created"
+        )
+    return linked
+
+
+def remove_result(scene, mesh_sequence) -> None:
+    """Remove every node of one analysis (and its empty subject hierarchy folder).
+
+    Sequences leave their browser, proxies and plot series go with them; the
+    shared colour table and the cine's browser stay (a browser made for a
+    result loaded from disk goes too).
+    """
+    linked = linked_outputs(mesh_sequence)
+    sequences = [mesh_sequence, linked["endo_sequence"], linked["epi_sequence"]]
+    hierarchy = scene.GetSubjectHierarchyNode()
+    item = hierarchy.GetItemByDataNode(mesh_sequence)
+    folder = hierarchy.GetItemParent(item) if item else 0
+    browser = find_browser(scene, mesh_sequence)
+    proxies, own_browser = [], []
+    if browser is not None:
+        proxies = [browser.GetProxyNode(s) for s in sequences]
+        if browser.GetMasterSequenceNode() in sequences:  # a result loaded without its cine
+            own_browser = [browser]
+        else:
+            for sequence in sequences:
+                browser.RemoveSynchronizedSequenceNode(sequence.GetID())
+    # the browser first: while it lives it makes new proxies for the removed ones
+    doomed = [*own_browser, *proxies, *chart_series(linked["chart"]), linked["chart"],
+              linked["curves"], linked["peaks"], *sequences]
+    for node in doomed:  # their items go first: a bare MRML scene does not drop them itself
+        item = hierarchy.GetItemByDataNode(node) if node is not None else 0
+        if item:
+            hierarchy.RemoveItem(item, False, False)
+    remove_nodes(scene, doomed)
+    if (folder and folder != hierarchy.GetSceneItemID()
+            and hierarchy.GetNumberOfItemChildren(folder) == 0):
+        hierarchy.RemoveItem(folder, False, False)
 
 
 def select_component(scene, mesh_sequence, component: str) -> None:
-    """Show one strain component on every output of an analysis and in its chart.
+    """Show one strain component on every output of an analysis, its legend and its chart.
 
     Parameters
     ----------
     scene : vtkMRMLScene
     mesh_sequence : vtkMRMLSequenceNode
-        ``SDMOutputs.mesh_sequence`` of an :func:`add_result` call (it links the
-        endo/epicardium sequences and the chart).
+        ``SDMOutputs.mesh_sequence`` of an :func:`add_result` call (it references
+        the endo/epicardium sequences and the chart).
     component : str
         One of ``Err Ecc Ell Erc Erl Ecl``.
     """
-    linked = [scene.GetNodeByID(mesh_sequence.GetAttribute(a) or "") for a in _LINKS]
-    if any(node is None for node in linked):
-        raise InputError(
-            f"'{mesh_sequence.GetName()}' is not an SDM mesh sequence (its linked outputs are "
-            "missing); choose the mesh sequence an SDM run created"
-        )
-    endo, epi, chart = linked
+    linked = linked_outputs(mesh_sequence)
     browser = find_browser(scene, mesh_sequence)
     colors = strain_color_table(scene)
-    for sequence in (mesh_sequence, endo, epi):
+    for sequence in (mesh_sequence, linked["endo_sequence"], linked["epi_sequence"]):
         proxy = browser.GetProxyNode(sequence) if browser is not None else None
         if proxy is not None:
             show_component(proxy, sequence, colors, component)
-    select_chart_component(scene, chart, component)
+            if sequence is mesh_sequence:
+                color_legend(scene, proxy, component)
+    select_chart_component(scene, linked["chart"], component)
