@@ -1,7 +1,8 @@
 """Tag geometry end to end: phantom variants with other tag layouts, automatic detection.
 
-Each variant is the default mouse phantom with magnitude 1-1 SPAMM tags
-(``tag_model="spamm"``) and another tag layout; it is analysed by
+Each variant is the default mouse phantom with another tag layout (``--set
+tag_model=spamm`` for magnitude 1-1 SPAMM tags, ``--set tag_fading=1.5`` for the
+myocardial T1 of a mouse at 7 T); it is analysed by
 :func:`sdm_logic.pipeline.compare_methods` with automatic tag detection (no tag
 option given) and scored against the phantom's analytic motion:
 
@@ -24,13 +25,12 @@ from sdm_logic.demo import score, truth_curves
 from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.pipeline import compare_methods
 
-SPAMM = {"tag_model": "spamm"}
 VARIANTS = {
-    "LA grid 0/90 (SA +-45)": SPAMM | {"sa_tag_angle_deg": 45.0, "la_tag_angle_deg": 0.0},
-    "SA grid 20/110, LA rotated 30": SPAMM | {
+    "LA grid 0/90 (SA +-45)": {"sa_tag_angle_deg": 45.0, "la_tag_angle_deg": 0.0},
+    "SA grid 20/110, LA rotated 30": {
         "sa_tag_angle_deg": 20.0, "la_tag_angle_deg": 45.0, "la_angles_deg": (30.0, 105.0),
     },
-    "LA stripes (SA +-45)": SPAMM | {"sa_tag_angle_deg": 45.0, "la_tags": "stripe"},
+    "LA stripes (SA +-45)": {"sa_tag_angle_deg": 45.0, "la_tags": "stripe"},
 }
 LIMITS = {"es_median_error_mm": 0.06, "peak_Ecc_error": 0.02, "peak_Ell_error": 0.03,
           "peak_Err_error": 0.06}
