@@ -466,10 +466,11 @@ def test_stripe_planes_have_one_tag_direction():
 
 def test_spamm_intensities_follow_the_formula():
     p = _fast(n_sa=3, la_angles_deg=(40.0,), sa_tag_angle_deg=25.0, la_tags="stripe",
-              tag_model="spamm", n_frames=8)
+              tag_model="spamm", n_frames=8, tag_delay=0.003)
     ph, m = simulate(p, seed=0), LVMotion(p)
     s, c = p.tag_spacing, np.asarray(p.heart_center)
-    t = ph.study.frame_times
+    t = ph.study.frame_times + 0.003  # since the tagging pulses
+    assert t[0] > 0 and ph.study.frame_times[0] == 0  # the ED frame stays at time 0
 
     def h(plane, X):  # independent of TagPattern: distance along the requested tag normals
         i, j = plane.geometry.basis.T

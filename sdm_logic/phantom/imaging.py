@@ -15,9 +15,10 @@ magnetisation ``g`` of an ED point depends on ``tag_model``:
   that ``|g|`` has its dark lines ``tag_spacing`` apart at the same places.
   Note ``g_raised_cosine = g_spamm ** 2``.
 
-Both recover as ``m = 1 - (1 - g) f`` with ``f = exp(-t / tag_fading)``
-(effective T1 including readout saturation), i.e. ``f g + (1 - f)``: for
-``"spamm"`` with a grid ``f cos psi_1 cos psi_2 + (1 - f)``, with stripes
+Both recover as ``m = 1 - (1 - g) f = f g + (1 - f)`` with
+``f = exp(-t / tag_fading)`` (effective T1 including readout saturation;
+``t`` = frame time + ``tag_delay``, the time from the tagging pulses to the
+first frame): for ``"spamm"`` with a grid ``f cos psi_1 cos psi_2 + (1 - f)``, with stripes
 ``f cos psi_1 + (1 - f)``.  Myocardium carries ``g`` of its ED material point
 (``X = phi_t^{-1}(x)``); the blood pool is tagged at ED at the pixel and
 relaxes faster, ``f_blood = f exp(-t / blood_washout)`` (inflow of untagged
@@ -222,7 +223,7 @@ def _dynamic_signal(
 ) -> np.ndarray:
     """Noise-free signal of dynamic samples (local coordinates ``q (N, 3)``) at ``frame``."""
     p, m = params, motion
-    t = m.frame_times[frame]
+    t = m.frame_times[frame] + p.tag_delay  # time since the tagging pulses
     st = m._states[frame]
     fade = np.exp(-t / p.tag_fading)
     q_ref, U, ue = m._inverse_local(q, st)
@@ -264,7 +265,7 @@ def render_planes(
     p = params
     rows, cols = p.image_size
     n_frames = len(motion.frame_times)
-    fades = np.exp(-motion.frame_times / p.tag_fading)
+    fades = np.exp(-(motion.frame_times + p.tag_delay) / p.tag_fading)
     total, done = len(planes) * n_frames, 0
     reach = _bulge(motion) + DYNAMIC_MARGIN_PX * p.pixel_spacing
     out = []

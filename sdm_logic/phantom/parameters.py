@@ -28,7 +28,7 @@ LENGTH_FIELDS = (
 ).split()
 """Parameters in mm (scaled by :meth:`PhantomParameters.scaled`)."""
 
-TIME_FIELDS = ("cycle_length", "tag_fading", "blood_washout")
+TIME_FIELDS = ("cycle_length", "tag_fading", "blood_washout", "tag_delay")
 """Parameters in s (scaled by :meth:`PhantomParameters.scaled`)."""
 
 
@@ -95,8 +95,10 @@ class PhantomParameters:
         magnetisation, magnitude image; :mod:`~sdm_logic.phantom.imaging`);
         ``second_tag_spacing`` period of the second grid set (None =
         ``tag_spacing``; stripes use ``tag_spacing``); ``tag_fading``
-        effective T1 time constant of tag fading (s), ``blood_washout`` time constant
-        of the tag washout in the blood pool (s), ``snr`` untagged myocardial
+        effective T1 time constant of tag fading (s), ``blood_washout`` time
+        constant of the tag washout in the blood pool (s), ``tag_delay`` time
+        from the tagging pulses to the ED frame (s; fading and washout have
+        then already begun, so the blood shows a tag offset at ED), ``snr`` untagged myocardial
         signal over the noise standard deviation per channel, ``psf_sigma``
         Gaussian point-spread (pixels), ``supersampling`` samples per pixel
         side, ``slice_samples`` samples through the slice, signal levels
@@ -157,6 +159,7 @@ class PhantomParameters:
     la_tags: Literal["grid", "stripe"] = "grid"
     tag_model: Literal["raised_cosine", "spamm"] = "raised_cosine"
     second_tag_spacing: float | None = None
+    tag_delay: float = 0.0
 
     def __post_init__(self) -> None:
         self._check_numbers()
@@ -232,7 +235,8 @@ class PhantomParameters:
                 raise ParameterError(
                     f"PhantomParameters.{name} must be positive, got {getattr(self, name)}"
                 )
-        for name in ("blood_signal", "chest_signal", "lung_signal", "psf_sigma", "chest_gap"):
+        for name in ("blood_signal", "chest_signal", "lung_signal", "psf_sigma", "chest_gap",
+                     "tag_delay"):
             if getattr(self, name) < 0:
                 raise ParameterError(f"PhantomParameters.{name} must be >= 0")
         if self.n_frames < 2:
@@ -421,6 +425,7 @@ PRESETS: dict[str, dict] = {
         "tag_model": "spamm",
         "tag_fading": 1.0,
         "blood_washout": 0.06,
+        "tag_delay": 0.01,  # tagging pulses 10 ms before the ED frame: blood offset 0.15 at ED
         "snr": 15.0,
         # 0.65 mm in-plane and 1.33 mm through-slice samples (tag / 11, wall / 7.5): noise-free
         # images within 0.013 (99th percentile, 0.2 noise sigma) of 4 x 4 x 16 samples
