@@ -425,7 +425,7 @@ PRESETS: dict[str, dict] = {
         "tag_model": "spamm",
         "tag_fading": 1.0,
         "blood_washout": 0.06,
-        "tag_delay": 0.01,  # tagging pulses 10 ms before the ED frame: blood offset 0.15 at ED
+        "tag_delay": 0.01,  # tagging pulses 10 ms before the ED frame: blood offset 0.16 at ED
         "snr": 15.0,
         # 0.65 mm in-plane and 1.33 mm through-slice samples (tag / 11, wall / 7.5): noise-free
         # images within 0.013 (99th percentile, 0.2 noise sigma) of 4 x 4 x 16 samples
