@@ -18,8 +18,8 @@ magnetisation ``g`` of an ED point depends on ``tag_model``:
 Both recover as ``m = 1 - (1 - g) f = f g + (1 - f)`` with
 ``f = exp(-t / tag_fading)`` (effective T1 including readout saturation;
 ``t`` = frame time + ``tag_delay``, the time from the tagging pulses to the
-first frame): for ``"spamm"`` with a grid ``f cos psi_1 cos psi_2 + (1 - f)``, with stripes
-``f cos psi_1 + (1 - f)``.  Myocardium carries ``g`` of its ED material point
+first frame): for ``"spamm"`` with a grid ``f cos psi_1 cos psi_2 + (1 - f)``,
+with stripes ``f cos psi_1 + (1 - f)``.  Myocardium carries ``g`` of its ED material point
 (``X = phi_t^{-1}(x)``); the blood pool is tagged at ED at the pixel and
 relaxes faster, ``f_blood = f exp(-t / blood_washout)`` (inflow of untagged
 blood: the blood tag offset ``1 - f_blood`` grows quickly); static chest-wall
@@ -39,6 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy.ndimage import gaussian_filter
@@ -153,7 +154,10 @@ def plane_geometries(
 
 
 def tag_pattern(
-    params: PhantomParameters, geometry: PlaneGeometry, kind: str, long_axis: np.ndarray
+    params: PhantomParameters,
+    geometry: PlaneGeometry,
+    kind: Literal["SA", "LA"],
+    long_axis: np.ndarray,
 ) -> TagPattern:
     """Tag sets of a plane of ``kind`` (``"SA"`` or ``"LA"``).
 
