@@ -194,8 +194,9 @@ def register_nonrigid(
     tol : float, default 1e-6
         Convergence test on the relative change of the EM objective.
     callback : callable, optional
-        ``callback(iteration)`` after every EM iteration (1-based); an exception
-        it raises (e.g. a cancellation) aborts the registration.
+        ``callback(iteration)`` once the kernel is ready (0) and after every EM
+        iteration (1, 2, ...); an exception it raises (e.g. a cancellation)
+        aborts the registration.
 
     Returns
     -------
@@ -219,6 +220,8 @@ def register_nonrigid(
     s2 = _initial_sigma2(prob, sigma2)
     W = np.zeros_like(Yn)
     TY, obj, converged = Yn.copy(), [], False
+    if callback is not None:
+        callback(0)  # the kernel and its low-rank form are ready
     for _ in range(max_iter):
         post = prob.estep(TY, s2)
         if post.Np <= 0:

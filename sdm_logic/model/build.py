@@ -130,8 +130,9 @@ def build_model(
     template : LVTemplate, optional
         Template shape; default :class:`LVTemplate()`.
     progress : callable, optional
-        ``progress(fraction)`` during the surface fit, the long step (about one
-        call per 0.1 s); an exception it raises (a cancellation) aborts the build.
+        ``progress(fraction)`` during the surface fit, the long step (after every
+        non-rigid CPD iteration), and after each later step; an exception it
+        raises (a cancellation) aborts the build.
 
     Returns
     -------
@@ -176,16 +177,20 @@ def build_model(
         rank=rank,
         seed=seed,
         data_spacing=2 * contours.pixel_spacing,
-        progress=progress,
+        progress=None if progress is None else lambda f: progress(0.9 * f),
     )
+    step = progress or (lambda fraction: None)
     lattice = lattice_points(fit, spacing, inset, max_points=MAX_POINTS)
+    step(0.92)
     if len(lattice) < 2 * neighbors:
         raise ParameterError(
             f"spacing {spacing:.3g} mm leaves only {len(lattice)} points in the wall; "
             "use a smaller spacing"
         )
     points, control_idx = insert_controls(lattice, control_points, spacing)
+    step(0.94)
     graph = build_graph(points, neighbors=neighbors)
+    step(0.96)
     cells = tetrahedra(points, fit, spacing)
     base_center = fit.origin + fit.t_base * fit.axis
     endo = fit.endo.clip(normal=fit.axis, origin=base_center, invert=True)

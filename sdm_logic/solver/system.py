@@ -142,9 +142,9 @@ class NormalSystem:
     dense : bool, optional
         Form the dense responses (default: when they fit in ``DENSE_BYTES``).
     progress : callable, optional
-        ``progress(fraction)`` during the factorization (first half) and the
-        dense responses (second half), at most every 0.25 s; an exception it
-        raises (a cancellation) aborts.
+        ``progress(fraction)`` during the factorization (to 0.5), the dense
+        responses (to 0.9) and between the later dense steps, at most every
+        0.25 s; an exception it raises (a cancellation) aborts.
     """
 
     def __init__(
@@ -173,10 +173,12 @@ class NormalSystem:
         self._axis_aligned = self.q == 3 * m and np.array_equal(
             self.directions, np.tile(np.eye(3), (m, 1))
         )
+        tick = Throttle(progress)
         self.D = build_D(vh)
         self.Dc = build_D(vh, control_idx)
         A = (K.T @ K + lam * (self.Dc.T @ self.Dc)).tocsr()
         self.rho = ridge * float(A.diagonal().mean())
+        tick(0.0)
         half = None if progress is None else (lambda f: progress(0.5 * f))
         self._factor = NestedDissectionCholesky(A + self.rho * sp.eye(A.shape[0]), vh[:, :3],
                                                 progress=half)
@@ -192,10 +194,12 @@ class NormalSystem:
         self.G: np.ndarray | None = None
         if dense:
             self._form_responses(Throttle(None if progress is None
-                                          else lambda f: progress(0.5 + 0.5 * f)))
+                                          else lambda f: progress(0.5 + 0.4 * f)))
         self._unseen = bool(np.any(self.mask.sum(axis=1) < 3))
         if self._unseen:
+            tick(0.9)
             self._prepare_unseen(basis)
+            tick(0.95)
         self.Hq: np.ndarray | None = None
         if dense and not self._axis_aligned and self.q**2 * 8 <= DENSE_BYTES:
             self._form_observation_operator()
