@@ -109,8 +109,9 @@ def fit_surfaces(
     fit_subdivisions, out_subdivisions : int
         Template resolution during fitting and of the output surfaces.
     progress : callable, optional
-        ``progress(fraction)`` after every non-rigid iteration (the bulk of the
-        work), fraction of the iteration budget; an exception it raises aborts.
+        ``progress(fraction)`` after the rigid and affine stages and after every
+        non-rigid iteration (the bulk of the work, fractions 0.05-1 of the
+        iteration budget); an exception it raises aborts.
 
     Returns
     -------
@@ -148,14 +149,18 @@ def fit_surfaces(
 
     # rigid and affine on a coarser template and data; their transforms apply to any points
     coarse = point_sets(fit_subdivisions - 1, data_spacing)
+    report = progress or (lambda fraction: None)
+    report(0.0)  # contours and coarse point sets ready
     rig = register_rigid(**coarse, scale=True, max_iter=30, tol=1e-5)
+    report(0.02)
     aff = register_affine(**{**coarse, "Y": rig.moved}, max_iter=30, tol=1e-5)
+    report(0.04)
     fine = point_sets(fit_subdivisions, data_spacing)
     fine["Y"] = aff.transform(rig.transform(fine["Y"]))
     iterations = 150
     non = register_nonrigid(
         **fine, beta=beta * radius, lam=lam, rank=rank, seed=seed, max_iter=iterations, tol=1e-5,
-        callback=None if progress is None else lambda k: progress(k / iterations),
+        callback=None if progress is None else lambda k: progress(0.05 + 0.95 * k / iterations),
     )
     stages = {name: _summary(r) for name, r in (("rigid", rig), ("affine", aff), ("nonrigid", non))}
 
