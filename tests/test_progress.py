@@ -47,7 +47,9 @@ def test_nonrigid_cpd_reports_every_iteration_and_stops_when_cancelled():
     seen = Canceller()
     res = register_nonrigid(X, Y, beta=12.0, lam=2.0, rank=40, max_iter=40, tol=1e-10,
                             callback=seen)
-    assert [r[0] for r in seen.reports] == list(range(0, res.n_iter + 1))  # 0: kernel ready
+    iterations = [r[0] for r in seen.reports]
+    assert iterations.count(0) == 4  # set-up: the kernel, then the 3 products of its low rank
+    assert iterations[4:] == list(range(1, res.n_iter + 1))
     stop = Canceller(at=3)
     with pytest.raises(CancelledError):
         register_nonrigid(X, Y, beta=12.0, lam=2.0, rank=40, max_iter=40, tol=1e-10,

@@ -130,18 +130,22 @@ def register_affine(
     return _em_linear(prob, mstep, to_raw, sigma2, max_iter, tol, sigma2_min)
 
 
-def _low_rank_kernel(G: np.ndarray, rank: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _low_rank_kernel(
+    G: np.ndarray, rank: int, seed: int, checkpoint: Callable[[], None]
+) -> tuple[np.ndarray, np.ndarray]:
     """Leading eigenpairs ``(Q (M, k), lam (k,))`` of a PSD kernel matrix, randomised.
 
     Range finder with two power iterations (Halko, Martinsson and Tropp 2011,
-    Alg. 4.4), seeded by ``seed``.
+    Alg. 4.4), seeded by ``seed``; ``checkpoint()`` runs after each product with ``G``.
     """
     rng = np.random.default_rng(seed)
     M = G.shape[0]
     Z = G @ rng.standard_normal((M, min(M, rank + 10)))
+    checkpoint()
     for _ in range(2):
         Z, _ = np.linalg.qr(Z)
         Z = G @ Z
+        checkpoint()
     Q0, _ = np.linalg.qr(Z)
     lam, U = np.linalg.eigh(Q0.T @ G @ Q0)
     order = np.argsort(lam)[::-1][:rank]
@@ -194,9 +198,9 @@ def register_nonrigid(
     tol : float, default 1e-6
         Convergence test on the relative change of the EM objective.
     callback : callable, optional
-        ``callback(iteration)`` once the kernel is ready (0) and after every EM
-        iteration (1, 2, ...); an exception it raises (e.g. a cancellation)
-        aborts the registration.
+        ``callback(0)`` at the set-up checkpoints (kernel built, each product of
+        its low-rank form), then ``callback(k)`` after EM iteration ``k``; an
+        exception it raises (e.g. a cancellation) aborts the registration.
 
     Returns
     -------
@@ -214,14 +218,17 @@ def register_nonrigid(
     _check_iter(max_iter, tol)
     prob = _Problem(X, Y, w, x_labels, y_labels)
     Yn, unit = prob.Y, prob.unit
+    def setup() -> None:
+        if callback is not None:
+            callback(0)
+
     G = np.exp(-cdist(Yn, Yn, "sqeuclidean") / (2 * (beta / unit) ** 2))
-    low = None if rank is None or rank >= len(Yn) else _low_rank_kernel(G, int(rank), seed)
+    setup()
+    low = None if rank is None or rank >= len(Yn) else _low_rank_kernel(G, int(rank), seed, setup)
     floor = _sigma2_floor(prob, sigma2_min)
     s2 = _initial_sigma2(prob, sigma2)
     W = np.zeros_like(Yn)
     TY, obj, converged = Yn.copy(), [], False
-    if callback is not None:
-        callback(0)  # the kernel and its low-rank form are ready
     for _ in range(max_iter):
         post = prob.estep(TY, s2)
         if post.Np <= 0:
