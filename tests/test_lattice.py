@@ -208,11 +208,15 @@ def _phantom_plane(**changes):
 
 @pytest.mark.parametrize("spacing_px", [4.0, 6.0, 8.0, 10.0, 12.0])
 def test_phantom_grid_sweep(spacing_px):
-    """Magnitude SPAMM phantom, every 7.5 degrees: within 1 degree and 2 % on every case."""
+    """Magnitude SPAMM phantom, every 7.5 degrees: within 1 degree and 2 % on every case.
+
+    ED 15 ms after the tagging pulses: the myocardial tags have faded to 0.9 of their depth and
+    the blood's to 0.14 (a strong tag offset: its (k1 +- k2)/2 peaks are strong), SNR 8.
+    """
     worst = (0.0, 0.0)
     for angle in np.arange(0.0, 180.0, 7.5):
         img, mask = _phantom_plane(tag_model="spamm", tag_angle_deg=float(angle),
-                                   tag_spacing=0.1 * spacing_px, snr=8.0)
+                                   tag_spacing=0.1 * spacing_px, snr=8.0, tag_delay=0.015)
         lat = detect_lattice(img, mask)
         assert lat.pattern == "grid", angle
         da, ds = _line_errors(lat.wavevectors, [spacing_px] * 2, (angle, angle + 90))

@@ -10,8 +10,9 @@ their frequency.  Any of these can be the strongest peak of a whole image, so
 the tags are found as a lattice:
 
 1. every strong local maximum of the windowed power spectrum (its power over
-   the median power of its frequency ring) is a candidate, located to a
-   fraction of a bin on a zero-padded grid;
+   the median power of its frequency ring), of the whole image and of the ED
+   myocardium alone, is a candidate, located to a fraction of a bin on a
+   zero-padded grid;
 2. candidates are ranked by their coherent amplitude over the ED myocardium,
    where the tags are freshly applied (``f`` near 1) and the fundamentals
    dominate every harmonic (by 2x or more in amplitude, in both the magnitude
@@ -186,10 +187,12 @@ def wrap(angle: np.ndarray) -> np.ndarray:
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
-def _spectrum(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hann-windowed, zero-padded power spectrum and its frequencies (rad/pixel)."""
+def _spectrum(
+    img: np.ndarray, window: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Windowed (default Hann), zero-padded power spectrum and its frequencies (rad/pixel)."""
     rows, cols = img.shape
-    win = np.outer(np.hanning(rows), np.hanning(cols))
+    win = np.outer(np.hanning(rows), np.hanning(cols)) if window is None else window
     x = (img - np.sum(img * win) / np.sum(win)) * win
     shape = (_PAD * rows, _PAD * cols)
     power = np.abs(fft.fft2(x, s=shape)) ** 2
@@ -210,9 +213,11 @@ def _refine(logp: np.ndarray, j: int, i: int) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def _candidates(img: np.ndarray, lo_rad: float, hi_rad: float) -> tuple[np.ndarray, np.ndarray]:
+def _candidates(
+    img: np.ndarray, lo_rad: float, hi_rad: float, window: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Strong spectral peaks in a band: wave vectors (C, 2) rad/pixel and ring ratios (C,)."""
-    power, wi, wj = _spectrum(img)
+    power, wi, wj = _spectrum(img, window)
     radius = np.hypot(wi, wj)
     s = wi + wj
     band = (radius >= lo_rad) & (radius <= hi_rad) & ((s > 0) | ((s == 0) & (wi > 0)))
@@ -247,6 +252,33 @@ def _coherent_amplitude(img: np.ndarray, weight: np.ndarray, k: np.ndarray) -> n
     v = img[jj, ii] - np.sum(w * img[jj, ii]) / np.sum(w)
     phase = np.outer(k[:, 0], ii) + np.outer(k[:, 1], jj)
     return np.abs(np.exp(-1j * phase) @ (w * v)) / np.sum(w)
+
+
+def _without_cavity(mask: np.ndarray) -> np.ndarray:
+    """Hann window over the image with the LV cavity (convex hull of the wall) left out."""
+    from skimage.morphology import convex_hull_image
+
+    cavity = ndimage.binary_dilation(convex_hull_image(mask) & ~mask, iterations=2) & ~mask
+    return np.outer(np.hanning(mask.shape[0]), np.hanning(mask.shape[1])) * ~cavity
+
+
+def _refine_on(img: np.ndarray, weight: np.ndarray, k: np.ndarray, step: float) -> np.ndarray:
+    """The wave vector near ``k`` (2,) maximising the coherent amplitude under ``weight``.
+
+    Parabolic fits on 3 x 3 grids of offsets, the step (rad/pixel) halved each round.
+    """
+    k = np.asarray(k, float)
+    for _ in range(4):
+        off = step * np.array([-1.0, 0.0, 1.0])
+        grid = k + np.stack(np.meshgrid(off, off, indexing="ij"), -1).reshape(-1, 2)
+        amp = np.log(_coherent_amplitude(img, weight, grid) + 1e-300).reshape(3, 3)
+        shift = []
+        for lo, mid, hi in (amp[:, 1], amp[1, :]):
+            curv = lo - 2 * mid + hi
+            shift.append(float(np.clip(0.5 * (lo - hi) / curv, -1, 1)) if curv < 0 else 0.0)
+        k = k + step * np.array(shift)
+        step /= 2
+    return canonical(k)
 
 
 def _noise_amplitude(img: np.ndarray, weight: np.ndarray) -> float:
@@ -318,8 +350,12 @@ def detect_lattice(
     max_spacing = float(max_spacing or min(img.shape) / 4)
     f_lo, f_hi = 2 * np.pi / max_spacing, 2 * np.pi / min_spacing
     # harmonics lie up to sqrt(2) and 2x beyond the tag band: search there too
-    k, ratio = _candidates(img, f_lo / 2.2, min(np.pi * 1.0, 2.2 * f_hi))
+    band = (f_lo / 2.2, min(np.pi, 2.2 * f_hi))
+    k, ratio = _candidates(img, *band)
     weight = _mask_weight(mask, img.shape)
+    if mask is not None:  # the myocardium's own peaks: anatomy can bury tags in the whole image
+        k_m, ratio_m = _candidates(img, *band, window=weight)
+        k, ratio = np.concatenate([k, k_m]), np.concatenate([ratio, ratio_m])
     amp = _coherent_amplitude(img, weight, k) if len(k) else np.zeros(0)
     mag = np.hypot(*k.T) if len(k) else np.zeros(0)
     if mask is None:
@@ -342,7 +378,7 @@ def detect_lattice(
     order = np.flatnonzero(tag_band)[np.argsort(amp[tag_band])[::-1]]
     first = order[0]
     tol = 3.0 * 2 * np.pi / (_PAD * max(img.shape))
-    second = _second_set(k, amp, order, first, tol, name)
+    second = _second_set(k, amp, order, first, tol, name, img, weight)
     used = [first] + ([] if second is None else [second])
     sets = [k[c] for c in used]
     if pattern != "auto" and pattern != ("grid" if len(sets) == 2 else "stripe"):
@@ -353,12 +389,15 @@ def detect_lattice(
             f"{pattern} tags were given; check the tag pattern of this plane"
         )
     explained = sum(_explained(k[c], sets, tol) for c in range(len(k)) if c not in used)
+    if mask is not None:  # located on the whole image but the blood (its offset harmonics)
+        tissue = _without_cavity(np.asarray(mask, bool))
+        sets = [_refine_on(img, tissue, q, 2 * np.pi / max(img.shape)) for q in sets]
     out = np.array(sets)
     idx = np.argsort(np.arctan2(out[:, 1], out[:, 0]))
     return TagLattice(out[idx], np.asarray(ratio[used])[idx], int(explained))
 
 
-def _second_set(k, amp, order, first, tol, name) -> int | None:
+def _second_set(k, amp, order, first, tol, name, img, weight) -> int | None:
     """Index of the second tag set among the candidates, or None (stripes).
 
     Candidates are visited by decreasing myocardial amplitude.  A collinear one
@@ -373,7 +412,9 @@ def _second_set(k, amp, order, first, tol, name) -> int | None:
         if not strong:
             return None
         if angle < PARALLEL_DEG:
-            if angle > 3.0 and not _explained(k[c], [k[first]], tol):
+            if angle > 3.0 and not _explained(k[c], [k[first]], tol) and _separate(
+                k[first], k[c], amp[first], amp[c], img, weight
+            ):
                 raise TrackingError(
                     f"{name}: two nearly parallel tag sets ({_deg(k[first]):.1f} and "
                     f"{_deg(k[c]):.1f} degrees in pixel axes, {angle:.1f} apart); SDM needs a "
@@ -383,6 +424,13 @@ def _second_set(k, amp, order, first, tol, name) -> int | None:
         if not _built_on(k[c], k[first], k, amp, amp[c], tol):
             return int(c)
     return None
+
+
+def _separate(a, b, amp_a, amp_b, img, weight) -> bool:
+    """Whether two nearby wave vectors are two peaks: the amplitude dips between them."""
+    b = b if a @ b > 0 else -b
+    mid = _coherent_amplitude(img, weight, ((a + b) / 2)[None])[0]
+    return bool(mid < 0.7 * min(amp_a, amp_b))
 
 
 def _built_on(q, a, k, amp, amp_q, tol) -> bool:
