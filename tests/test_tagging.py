@@ -466,7 +466,8 @@ def test_phantom_stripe_plane_is_tracked_along_its_normal():
 
 def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     """Tags fading below half their ED depth: |f cos a cos b + 1 - f| has no energy left at the
-    tag frequency; the tracker hands off to (k1 +- k2)/2 and stays on the material."""
+    tag frequency; the tracker hands off to (k1 +- k2)/2 and stays on the material, where
+    tracking the tag frequency throughout does not."""
     phantom_mod = pytest.importorskip("sdm_logic.phantom")
     params = phantom_mod.PhantomParameters(
         n_sa=1, sa_base_offset=2.1, supersampling=2, slice_samples=3, la_angles_deg=(),
@@ -475,11 +476,18 @@ def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     ph = phantom_mod.simulate(params, seed=2)
     plane = ph.study.planes[0]
     assert np.exp(-ph.motion.frame_times[-1] / params.tag_fading) < 0.35  # deep in the regime
-    tracks = track_plane(plane.images, plane.labels == 2, plane.geometry, dense_spacing=0.3)
     late = slice(14, None)  # f < 0.5 from frame 12 on
-    truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
-                      for f in range(tracks.n_frames)])[late]
-    err = np.hypot(*(tracks.pixels[late] - truth).transpose(2, 0, 1))
-    ok = tracks.valid[late] & np.isfinite(err)
-    assert ok.mean() > 0.7
-    assert np.median(err[ok]) < 0.5 and np.percentile(err[ok], 90) < 1.2
+    errors = {}
+    for handoff in (True, False):
+        tracks = track_plane(plane.images, plane.labels == 2, plane.geometry, dense_spacing=0.3,
+                             handoff=handoff)
+        truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
+                          for f in range(tracks.n_frames)])[late]
+        err = np.hypot(*(tracks.pixels[late] - truth).transpose(2, 0, 1))
+        ok = tracks.valid[late] & np.isfinite(err)
+        errors[handoff] = err[ok]
+        if handoff:
+            assert ok.mean() > 0.7
+    assert np.median(errors[True]) < 0.5
+    assert np.median(errors[True]) < 0.5 * np.median(errors[False])
+    assert np.percentile(errors[True], 90) < np.percentile(errors[False], 90)

@@ -378,7 +378,12 @@ def detect_lattice(
     order = np.flatnonzero(tag_band)[np.argsort(amp[tag_band])[::-1]]
     first = order[0]
     tol = 3.0 * 2 * np.pi / (_PAD * max(img.shape))
-    second = _second_set(k, amp, order, first, tol, name, img, weight)
+    # a second set is strong over the myocardium and over all tissue (not a sidelobe of the
+    # myocardium's window shape): relative strengths under both weights
+    tissue = _without_cavity(np.asarray(mask, bool)) if mask is not None else weight
+    rel = np.minimum(amp / amp[first], _coherent_amplitude(img, tissue, k)
+                     / _coherent_amplitude(img, tissue, k[first][None])[0])
+    second = _second_set(k, rel, order, first, tol, name, img, weight)
     used = [first] + ([] if second is None else [second])
     sets = [k[c] for c in used]
     if pattern != "auto" and pattern != ("grid" if len(sets) == 2 else "stripe"):
@@ -390,30 +395,30 @@ def detect_lattice(
         )
     explained = sum(_explained(k[c], sets, tol) for c in range(len(k)) if c not in used)
     if mask is not None:  # located on the whole image but the blood (its offset harmonics)
-        tissue = _without_cavity(np.asarray(mask, bool))
         sets = [_refine_on(img, tissue, q, 2 * np.pi / max(img.shape)) for q in sets]
     out = np.array(sets)
     idx = np.argsort(np.arctan2(out[:, 1], out[:, 0]))
     return TagLattice(out[idx], np.asarray(ratio[used])[idx], int(explained))
 
 
-def _second_set(k, amp, order, first, tol, name, img, weight) -> int | None:
+def _second_set(k, rel, order, first, tol, name, img, weight) -> int | None:
     """Index of the second tag set among the candidates, or None (stripes).
 
-    Candidates are visited by decreasing myocardial amplitude.  A collinear one
-    is a harmonic of the first set (or, when strong and not a harmonic, a second
-    nearly parallel set: an error).  The first non-collinear candidate with the
-    strength of a tag set is the second set, unless it is a sum, difference or
-    half sum built on the first set and another, stronger candidate.
+    Candidates are visited by decreasing myocardial amplitude; ``rel`` is their
+    strength relative to the first set (the weaker of myocardium and tissue).
+    A collinear one is a harmonic of the first set (or, when strong and not a
+    harmonic, a second nearly parallel set: an error).  The first non-collinear
+    candidate with the strength of a tag set is the second set, unless it is a
+    sum, difference or half sum built on the first set and another, stronger
+    candidate.
     """
     for c in order[1:]:
         angle = _angle_between(k[c], k[first])
-        strong = amp[c] >= SECOND_SET * amp[first]
-        if not strong:
-            return None
+        if rel[c] < SECOND_SET:
+            continue
         if angle < PARALLEL_DEG:
             if angle > 3.0 and not _explained(k[c], [k[first]], tol) and _separate(
-                k[first], k[c], amp[first], amp[c], img, weight
+                k[first], k[c], img, weight
             ):
                 raise TrackingError(
                     f"{name}: two nearly parallel tag sets ({_deg(k[first]):.1f} and "
@@ -421,16 +426,24 @@ def _second_set(k, amp, order, first, tol, name, img, weight) -> int | None:
                     "grid of two sets at least 20 degrees apart, or one stripe set"
                 )
             continue
-        if not _built_on(k[c], k[first], k, amp, amp[c], tol):
+        if not _built_on(k[c], k[first], k, rel, rel[c], tol):
             return int(c)
     return None
 
 
-def _separate(a, b, amp_a, amp_b, img, weight) -> bool:
-    """Whether two nearby wave vectors are two peaks: the amplitude dips between them."""
+def _separate(a, b, img, weight) -> bool:
+    """Whether two nearby wave vectors are two peaks of the amplitude under ``weight``.
+
+    Each is moved to its local maximum first (a shoulder of one peak climbs onto
+    it); two peaks stay more than 3 degrees apart and the amplitude dips between.
+    """
+    step = 2 * np.pi / max(img.shape)
+    a, b = _refine_on(img, weight, a, step), _refine_on(img, weight, b, step)
+    if _angle_between(a, b) <= 3.0:
+        return False
     b = b if a @ b > 0 else -b
-    mid = _coherent_amplitude(img, weight, ((a + b) / 2)[None])[0]
-    return bool(mid < 0.7 * min(amp_a, amp_b))
+    peaks = _coherent_amplitude(img, weight, np.stack([a, b, (a + b) / 2]))
+    return bool(peaks[2] < 0.7 * min(peaks[0], peaks[1]))
 
 
 def _built_on(q, a, k, amp, amp_q, tol) -> bool:

@@ -170,6 +170,7 @@ class _Settings:
     max_motion: float
     min_tag_snr: float
     banks: dict
+    handoff: bool = True
 
 
 class _PlaneTracker:
@@ -295,7 +296,8 @@ class _PlaneTracker:
         self.snr[t] = np.minimum(snr_c, np.median(snr_d[self.nbr_s], axis=1))
         self.snr_dense.append(float(np.median(snr_d)))
         faded = self.snr_dense[-1] < _HANDOFF_CHECK * self.snr_dense[0]
-        if self.handoff is None and (faded or t % 3 == 0) and t + 1 < len(self.frames):
+        if self.opt.handoff and self.handoff is None and (faded or t % 3 == 0) \
+                and t + 1 < len(self.frames):
             self._try_hand_off(t)
 
     def _try_hand_off(self, t: int) -> None:
@@ -373,6 +375,7 @@ def track_plane(
     dense_sigma: float = 0.5,
     max_motion: float = 1.0,
     min_tag_snr: float = 4.0,
+    handoff: bool = True,
     plane_index: int = 0,
     name: str = "plane",
     progress: Callable[[int, int], object] | None = None,
@@ -435,6 +438,10 @@ def track_plane(
         Points whose tag amplitude is below this many times the amplitude of
         pure image noise (noise estimated per frame) have lost tag contrast and
         are invalid.
+    handoff : bool
+        Hand off to the signed SPAMM family when magnitude tags fade (Notes);
+        False tracks the tag family throughout (e.g. CSPAMM, which has no
+        offset).
     plane_index : int
         Value stored in :attr:`ControlTracks.plane`.
     name : str
@@ -482,6 +489,11 @@ def track_plane(
     field, without enough myocardium in its window or without a phase match is
     flagged invalid.  Stripe planes use the dense field itself.
 
+    Magnitude 1-1 SPAMM loses its energy at the tag frequency as the tags fade
+    (``|f cos a cos b + 1 - f|`` stops crossing zero at ``f = 1/2``); the tracker
+    then hands off to the signed pattern's family (see ``_PlaneTracker``), and
+    the phase maps returned from that frame on are those of that family.
+
     References
     ----------
     Chen et al., IEEE TMI 29(1), 2010 (Gabor bank, ref. [4] of Yu et al. 2013);
@@ -491,7 +503,7 @@ def track_plane(
     opt = _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, dense_spacing,
                     dense_sigma, max_motion, min_tag_snr,
                     dict(n_orientations=n_orientations, orientation_range=orientation_range,
-                         n_spacings=n_spacings, spacing_range=spacing_range), name)
+                         n_spacings=n_spacings, spacing_range=spacing_range), name, handoff)
     if lattice is None:
         options = TagOptions(tag_spacing, None if tag_angles is None else tuple(tag_angles),
                              tag_pattern)
@@ -507,7 +519,7 @@ def track_plane(
 
 
 def _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, dense_spacing,
-              dense_sigma, max_motion, min_tag_snr, banks, name) -> _Settings:
+              dense_sigma, max_motion, min_tag_snr, banks, name, handoff=True) -> _Settings:
     if not 0.1 <= sigma <= 2.0 or max_motion <= 0 or min_tag_snr < 0 or passes < 1:
         raise ParameterError(
             f"{name}: tracking needs 0.1 <= sigma <= 2, max_motion > 0, min_tag_snr >= 0, "
@@ -518,7 +530,7 @@ def _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, den
     if not 0.2 <= dense_sigma <= 2.0:
         raise ParameterError(f"{name}: tracking needs 0.2 <= dense_sigma <= 2, got {dense_sigma}")
     return _Settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines,
-                     dense_spacing, dense_sigma, max_motion, min_tag_snr, banks)
+                     dense_spacing, dense_sigma, max_motion, min_tag_snr, banks, bool(handoff))
 
 
 def _sample(values: float | np.ndarray, x: np.ndarray) -> np.ndarray:
