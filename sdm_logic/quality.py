@@ -28,12 +28,11 @@ and for the whole study the solver's convergence.
 Thresholds (:class:`QualityThresholds`, all dimensionless or radians, so they
 hold at any pixel size, tag spacing or heart size):
 
-``lost = 0.75``
-    A frame is questionable when a plane has lost more than three quarters of
-    its tracks: the remaining ones are then on average more than twice as far
-    apart as at ED (the spacing of points left in a plane grows as
-    ``1 / sqrt(1 - lost)``), and the model interpolates that plane's wall
-    rather than observing it.
+``lost = 0.5``
+    A frame is questionable when a plane has lost more than half of its
+    tracks: more of that plane's wall is then interpolated by the model than
+    observed.  This rule holds for every method, also for SDM-L1, whose fit
+    interpolates its observations and so flags no gross errors.
 ``gross = 0.5``
     A frame is questionable when more than half of a plane's observations are
     gross errors: the sparse-error model assumes gross errors are a minority,
@@ -78,7 +77,7 @@ class QualityThresholds:
 
     Attributes
     ----------
-    lost : float, default 0.75
+    lost : float, default 0.5
         Largest fraction of a plane's tracks lost in a good frame.
     gross : float, default 0.5
         Largest fraction of a plane's observations flagged as gross errors in a
@@ -90,7 +89,7 @@ class QualityThresholds:
         errors, or of questionable frames beyond which the analysis failed.
     """
 
-    lost: float = 0.75
+    lost: float = 0.5
     gross: float = 0.5
     residual: float = 0.1
     failed_fraction: float = 0.5

@@ -46,16 +46,16 @@ def test_clean_study_is_good():
 def test_lost_tracks_in_one_plane_make_frames_questionable():
     valid, plane, gross, residual = _clean()
     valid[3:5, PER_PLANE: PER_PLANE + 16] = False  # SA2 loses 16 of 20 tracks in frames 3-4
-    valid[6, :15] = False  # SA1 loses 15 of 20 in frame 6: 75 %, not above the limit
+    valid[6, :10] = False  # SA1 loses 10 of 20 in frame 6: 50 %, not above the limit
     q = _assess(valid, plane, gross, residual)
     assert q.verdict == "questionable"
     assert q.questionable_frames == [3, 4]
-    assert q.lost_fraction[3, 1] == pytest.approx(0.8) and q.lost_fraction[6, 0] == 0.75
+    assert q.lost_fraction[3, 1] == pytest.approx(0.8) and q.lost_fraction[6, 0] == 0.5
     assert len(q.reasons) == 1
-    assert q.reasons[0].startswith("SA2: tracks lost above 75 % in frames 3-4")
+    assert q.reasons[0] == "SA2: tracks lost above 50 % in frames 3-4 (worst 80 % in frame 3)"
     # the lost tracks are not observed: no gross-error fraction over them
     assert q.gross_error_fraction[3, 1] == 0
-    assert q.overall_lost == pytest.approx((32 + 15) / (8 * 60))
+    assert q.overall_lost == pytest.approx((32 + 10) / (8 * 60))
 
 
 def test_gross_errors_count_among_observed_tracks():
@@ -148,7 +148,7 @@ def test_to_dict_layout_is_json(tmp_path):
     sa2 = d["per_plane"]["SA2"]
     assert sa2["lost_fraction"][2] == 1.0 and sa2["gross_error_fraction"][2] is None
     assert len(sa2["median_phase_residual_rad"]) == F
-    assert d["thresholds"] == {"lost": 0.75, "gross": 0.5, "residual": 0.1,
+    assert d["thresholds"] == {"lost": 0.5, "gross": 0.5, "residual": 0.1,
                                "failed_fraction": 0.5}
 
 
