@@ -50,11 +50,14 @@ hold at any pixel size, tag spacing or heart size):
     and whenever the solver did not converge.  Otherwise it is
     ``"questionable"`` if any frame is, else ``"good"``.
 
-Calibration: the default phantom (and its variants with a 30 degree tag angle
-or an infarct) has at most 21 % of a plane's tracks lost, 37 % gross errors
-and a median residual of 0.02 rad in any frame; the same phantom with its
-frames after ED shuffled, or its tags blurred away from mid-systole on, exceeds
-the limits in most frames.
+Calibration (``benchmarks/bench_quality.py``, all three methods): the default
+phantom and, not calibrated on, its variants with a 30 degree tag angle, an
+infarct and the four ``sdm demo`` variants lose at most 28 % of a plane's
+tracks in any frame, with at most 38 % gross errors (48 % with LDM) and a
+median residual of 0.02 rad: all good.  At SNR 8 the basal plane loses two
+thirds of its tracks around end-systole: questionable.  The default phantom
+with its frames after ED shuffled, or its tags blurred away from mid-systole
+on, is never good.
 """
 
 from __future__ import annotations
