@@ -218,14 +218,19 @@ def test_shuffled_frames_are_never_good(small):
 
 
 def test_tags_destroyed_from_mid_systole_fail_and_strict_exits_3(tmp_path, small, capsys):
-    """Through the CLI: outputs written, verdict in summary.json and on stderr, exit 3."""
+    """Through the CLI: outputs written, verdict in summary.json and on stderr, exit 3.
+
+    LDM keeps the test fast (SDM-L1+L2 runs into its iteration cap here and fails too:
+    ``benchmarks/bench_quality.py``).
+    """
     start = max(1, small.es_frame // 2)
     files = write_phantom(replace(small, study=_untagged_from(small.study, start)),
                           tmp_path / "study")
     out = tmp_path / "out"
     argv = ["run", "--sa", files["sa"], "--labels", files["sa_labels"],
             "--la", files["la1"], files["la2"], "--la-labels", files["la1_labels"],
-            files["la2_labels"], "--dense-spacing", "none", "--out", out, "--strict"]
+            files["la2_labels"], "--dense-spacing", "none", "--method", "ldm", "--out", out,
+            "--strict"]
     assert main([str(a) for a in argv]) == 3
     quality = json.loads((out / "summary.json").read_text())["quality"]
     assert quality["verdict"] == "failed"
