@@ -28,12 +28,11 @@ and for the whole study the solver's convergence.
 Thresholds (:class:`QualityThresholds`, all dimensionless or radians, so they
 hold at any pixel size, tag spacing or heart size):
 
-``lost = 0.75``
-    A frame is questionable when a plane has lost more than three quarters of
-    its tracks: the remaining ones are then on average more than twice as far
-    apart as at ED (the spacing of points left in a plane grows as
-    ``1 / sqrt(1 - lost)``), and the model interpolates that plane's wall
-    rather than observing it.
+``lost = 0.5``
+    A frame is questionable when a plane has lost more than half of its
+    tracks: more of that plane's wall is then interpolated by the model than
+    observed.  This rule holds for every method, also for SDM-L1, whose fit
+    interpolates its observations and so flags no gross errors.
 ``gross = 0.5``
     A frame is questionable when more than half of a plane's observations are
     gross errors: the sparse-error model assumes gross errors are a minority,
@@ -51,11 +50,14 @@ hold at any pixel size, tag spacing or heart size):
     and whenever the solver did not converge.  Otherwise it is
     ``"questionable"`` if any frame is, else ``"good"``.
 
-Calibration: the default phantom (and its variants with a 30 degree tag angle
-or an infarct) has at most 21 % of a plane's tracks lost, 37 % gross errors
-and a median residual of 0.02 rad in any frame; the same phantom with its
-frames after ED shuffled, or its tags blurred away from mid-systole on, exceeds
-the limits in most frames.
+Calibration (``benchmarks/bench_quality.py``, all three methods): the default
+phantom and, not calibrated on, its variants with a 30 degree tag angle, an
+infarct and the four ``sdm demo`` variants lose at most 28 % of a plane's
+tracks in any frame, with at most 38 % gross errors (48 % with LDM) and a
+median residual of 0.02 rad: all good.  At SNR 8 the basal plane loses two
+thirds of its tracks around end-systole: questionable.  The default phantom
+with its frames after ED shuffled, or its tags blurred away from mid-systole
+on, is never good.
 """
 
 from __future__ import annotations
@@ -78,7 +80,7 @@ class QualityThresholds:
 
     Attributes
     ----------
-    lost : float, default 0.75
+    lost : float, default 0.5
         Largest fraction of a plane's tracks lost in a good frame.
     gross : float, default 0.5
         Largest fraction of a plane's observations flagged as gross errors in a
@@ -90,7 +92,7 @@ class QualityThresholds:
         errors, or of questionable frames beyond which the analysis failed.
     """
 
-    lost: float = 0.75
+    lost: float = 0.5
     gross: float = 0.5
     residual: float = 0.1
     failed_fraction: float = 0.5

@@ -46,16 +46,16 @@ def test_clean_study_is_good():
 def test_lost_tracks_in_one_plane_make_frames_questionable():
     valid, plane, gross, residual = _clean()
     valid[3:5, PER_PLANE: PER_PLANE + 16] = False  # SA2 loses 16 of 20 tracks in frames 3-4
-    valid[6, :15] = False  # SA1 loses 15 of 20 in frame 6: 75 %, not above the limit
+    valid[6, :10] = False  # SA1 loses 10 of 20 in frame 6: 50 %, not above the limit
     q = _assess(valid, plane, gross, residual)
     assert q.verdict == "questionable"
     assert q.questionable_frames == [3, 4]
-    assert q.lost_fraction[3, 1] == pytest.approx(0.8) and q.lost_fraction[6, 0] == 0.75
+    assert q.lost_fraction[3, 1] == pytest.approx(0.8) and q.lost_fraction[6, 0] == 0.5
     assert len(q.reasons) == 1
-    assert q.reasons[0].startswith("SA2: tracks lost above 75 % in frames 3-4")
+    assert q.reasons[0] == "SA2: tracks lost above 50 % in frames 3-4 (worst 80 % in frame 3)"
     # the lost tracks are not observed: no gross-error fraction over them
     assert q.gross_error_fraction[3, 1] == 0
-    assert q.overall_lost == pytest.approx((32 + 15) / (8 * 60))
+    assert q.overall_lost == pytest.approx((32 + 10) / (8 * 60))
 
 
 def test_gross_errors_count_among_observed_tracks():
@@ -148,7 +148,7 @@ def test_to_dict_layout_is_json(tmp_path):
     sa2 = d["per_plane"]["SA2"]
     assert sa2["lost_fraction"][2] == 1.0 and sa2["gross_error_fraction"][2] is None
     assert len(sa2["median_phase_residual_rad"]) == F
-    assert d["thresholds"] == {"lost": 0.75, "gross": 0.5, "residual": 0.1,
+    assert d["thresholds"] == {"lost": 0.5, "gross": 0.5, "residual": 0.1,
                                "failed_fraction": 0.5}
 
 
@@ -218,14 +218,19 @@ def test_shuffled_frames_are_never_good(small):
 
 
 def test_tags_destroyed_from_mid_systole_fail_and_strict_exits_3(tmp_path, small, capsys):
-    """Through the CLI: outputs written, verdict in summary.json and on stderr, exit 3."""
+    """Through the CLI: outputs written, verdict in summary.json and on stderr, exit 3.
+
+    LDM keeps the test fast (SDM-L1+L2 runs into its iteration cap here and fails too:
+    ``benchmarks/bench_quality.py``).
+    """
     start = max(1, small.es_frame // 2)
     files = write_phantom(replace(small, study=_untagged_from(small.study, start)),
                           tmp_path / "study")
     out = tmp_path / "out"
     argv = ["run", "--sa", files["sa"], "--labels", files["sa_labels"],
             "--la", files["la1"], files["la2"], "--la-labels", files["la1_labels"],
-            files["la2_labels"], "--dense-spacing", "none", "--out", out, "--strict"]
+            files["la2_labels"], "--dense-spacing", "none", "--method", "ldm", "--out", out,
+            "--strict"]
     assert main([str(a) for a in argv]) == 3
     quality = json.loads((out / "summary.json").read_text())["quality"]
     assert quality["verdict"] == "failed"

@@ -159,6 +159,8 @@ class SDMParameterNode:
     neighbors, spacing, groupSparsity - meshless graph size, point spacing in mm (0 = automatic)
         and grouped outliers.
     myocardiumLabel, bloodPoolLabel - label values in the label maps.
+    tagSpacing, tagAngles - tag overrides in the words of ``sdm run --tag-spacing/--tag-angles``
+        (``"7"``, ``"SA:45,-45 LA1:0,90 LA2:stripe"``); empty = detected per plane.
     component - strain component shown.
     outputMesh - the last result's mesh sequence (the display follows ``component``).
     """
@@ -183,6 +185,8 @@ class SDMParameterNode:
     groupSparsity: bool = False
     myocardiumLabel: Annotated[int, WithinRange(1, 255)] = 2
     bloodPoolLabel: Annotated[int, WithinRange(1, 255)] = 3
+    tagSpacing: str = ""
+    tagAngles: str = ""
     component: Annotated[str, Choice(list(COMPONENTS))] = "Ecc"
     outputMesh: vtkMRMLSequenceNode
 
@@ -304,7 +308,7 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
             self.ui.statusLabel.text = " ".join(filter(None, [
                 _("Loaded {mesh} from {folder}.").format(mesh=outputs.mesh_sequence.GetName(),
                                                          folder=folder),
-                self.logic.qualityText()]))
+                self.logic.tagsText(), self.logic.qualityText()]))
 
     def onApplyButton(self) -> None:
         """Run the analysis with a cancellable progress dialog; errors are shown, not swallowed."""
@@ -336,6 +340,7 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                     frameInterval=node.frameInterval or None, neighbors=node.neighbors,
                     spacing=node.spacing or None, groupSparsity=node.groupSparsity,
                     myocardiumLabel=node.myocardiumLabel, bloodPoolLabel=node.bloodPoolLabel,
+                    tagSpacing=node.tagSpacing, tagAngles=node.tagAngles,
                     component=node.component, progress=progress, replace=node.outputMesh,
                 )
             except CancelledError:
@@ -352,7 +357,7 @@ class SDMWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
                 _("Done: {mesh}, {chart} and {peaks}.").format(
                     mesh=outputs.mesh_sequence.GetName(), chart=outputs.chart.GetName(),
                     peaks=outputs.peaks.GetName()),
-                self.logic.qualityText()]))
+                self.logic.tagsText(), self.logic.qualityText()]))
 
 
 #
@@ -503,8 +508,8 @@ class SDMLogic(ScriptedLoadableModuleLogic):
 
     def run(self, cineSequence, labels, *, longAxis=(), rvInsertion=None, method="l1l2", lam=10.0,
             gamma=None, frameInterval=None, neighbors=12, spacing=None, groupSparsity=False,
-            myocardiumLabel=2, bloodPoolLabel=3, component="Ecc", name=None, progress=None,
-            replace=None):
+            myocardiumLabel=2, bloodPoolLabel=3, tagSpacing="", tagAngles="", component="Ecc",
+            name=None, progress=None, replace=None):
         """Analyse a tagged cine and add the results to the scene.
 
         Parameters
@@ -533,6 +538,9 @@ class SDMLogic(ScriptedLoadableModuleLogic):
             Model point spacing, mm; None = chosen from the image resolution.
         groupSparsity : bool
             Group the outliers of a tag intersection.
+        tagSpacing, tagAngles : str
+            Tag overrides in the words of ``sdm run --tag-spacing/--tag-angles``
+            (e.g. ``"SA:45,-45 LA1:0,90 LA2:stripe"``); "" = detected per plane.
         component : str
             Strain component shown first.
         progress : callable, optional
@@ -561,8 +569,11 @@ class SDMLogic(ScriptedLoadableModuleLogic):
             cineSequence, labels, longAxis=longAxis, rvInsertion=rvInsertion,
             frameInterval=frameInterval, myocardiumLabel=myocardiumLabel,
             bloodPoolLabel=bloodPoolLabel)
+        from sdm_logic.tagging import parse_tag_options
+
+        tags = parse_tag_options(tagSpacing.split() or None, tagAngles.split() or None)
         params = self.parameters(method=method, lam=lam, gamma=gamma, neighbors=neighbors,
-                                 spacing=spacing, group=groupSparsity)
+                                 spacing=spacing, group=groupSparsity, tags=tags)
         logging.info("SDM: analysing %s (%d planes, %d frames) with %s", study.name,
                      len(study.planes), study.n_frames, params)
         result = analyze(study, params=params, progress=progress)
@@ -635,6 +646,22 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         except Exception as e:  # the panel shows less, the analysis itself succeeded
             logging.warning("SDM: no summary of the result: %s", e)
             return {}
+
+    def tagsText(self) -> str:
+        """One line on the tags tracked per plane (``lastSummary["tag_geometry"]``), or ""."""
+        geometry = self.lastSummary.get("tag_geometry") if isinstance(self.lastSummary, dict) \
+            else None
+        if not isinstance(geometry, dict) or not geometry:
+            return ""
+        parts = []
+        for name, g in geometry.items():
+            try:
+                angles = "/".join(f"{a:.0f}" for a in g["angle_deg"])
+                spacing = "/".join(f"{v:.3g}" for v in g["spacing_mm"])
+                parts.append(f"{name} {g['pattern']} {angles} deg {spacing} mm")
+            except (KeyError, TypeError, ValueError):
+                continue
+        return _("Tags: {planes}").format(planes="; ".join(parts)) if parts else ""
 
     def qualityText(self) -> str:
         """One line on ``lastSummary["quality"]`` (verdict and reasons), or "" when absent."""
