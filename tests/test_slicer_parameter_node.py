@@ -91,7 +91,7 @@ def test_every_field_sets_and_resets(sdm_module):
         assert getattr(node, name) is None, name
     values = {"method": "ldm", "lam": 2.5, "gamma": 1.0, "frameInterval": 0.02, "neighbors": 20,
               "spacing": 1.5, "groupSparsity": True, "myocardiumLabel": 1, "bloodPoolLabel": 4,
-              "component": "Err"}
+              "tagSpacing": "SA:7 LA1:8", "tagAngles": "SA:45,-45 LA2:stripe", "component": "Err"}
     for name, value in values.items():
         default = node.allParameters[name][1]
         setattr(node, name, value)
