@@ -118,8 +118,9 @@ def _solver_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=float, default=None, help="sparsity weight gamma, mm")
     p.add_argument("--group", action="store_true", help="group sparsity per control point")
     p.add_argument(
-        "--dense-spacing", default=argparse.SUPPRESS, metavar="MM|none",
-        help="grid step of the dense pixel tracks, mm (default 0.3; none = tag points only)",
+        "--dense-spacing", default=argparse.SUPPRESS, metavar="MM|auto|none",
+        help="grid step of the dense pixel tracks, mm (default auto: 3/7 of the tag spacing; "
+        "none = tag points only)",
     )
 
 
@@ -151,17 +152,18 @@ def _study_kwargs(args: argparse.Namespace) -> dict:
     return {"sa_series": _series_keys(args.sa_series), "myocardium_label": label}
 
 
-def _dense_spacing(text: str) -> float | None:
-    """``--dense-spacing``: a step in mm, or ``none``; SDMParameters checks the range."""
+def _dense_spacing(text: str) -> float | str | None:
+    """``--dense-spacing``: a step in mm, ``auto`` or ``none``; SDMParameters checks the range."""
     from .errors import ParameterError
 
-    if text.strip().lower() == "none":
-        return None
+    word = text.strip().lower()
+    if word in ("none", "auto"):
+        return None if word == "none" else "auto"
     try:
         return float(text)
     except ValueError:
         raise ParameterError(
-            f"--dense-spacing: expected a step in mm or 'none', got {text!r}"
+            f"--dense-spacing: expected a step in mm, 'auto' or 'none', got {text!r}"
         ) from None
 
 

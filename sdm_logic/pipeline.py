@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pyvista as pv
@@ -64,14 +64,19 @@ class SDMParameters:
         Model point spacing, mm; None = chosen from the image resolution.
     reference_frame : int, default 0
         Frame of the reference configuration for strain (end-diastole).
-    dense_spacing : float or None, default 0.3
+    dense_spacing : float, "auto" or None, default "auto"
         Grid step of the dense HARP pixel tracks added as two-direction control
-        observations, mm (``track_plane``'s ``dense_spacing``); None = tag
-        intersections and tag lines only.  A mouse wall is ~1 mm thick: the tag
-        points alone under-sample the transmural gradient and radial strain
-        comes out about half the truth; measured on the phantom
-        (``benchmarks/bench_accuracy.py``), 0.3 mm recovers it (peak Err error
-        -0.03 against -0.21) at a lower mean deformation error, 0.4 mm does not.
+        observations, mm (``track_plane``'s ``dense_spacing``); ``"auto"`` = 3/7
+        of each plane's detected tag spacing
+        (:data:`~sdm_logic.tagging.tracking.DENSE_STEP_TAGS`), rounded to whole
+        pixels; None = tag intersections and tag lines only.  A mouse wall is
+        ~1 mm thick: the tag points alone under-sample the transmural gradient
+        and radial strain comes out about half the truth; measured on the
+        phantom (``benchmarks/bench_accuracy.py``), 0.3 mm (3/7 of its 0.7 mm
+        tags, 3 pixels) recovers it (peak Err error -0.03 against -0.21) at a
+        lower mean deformation error, 0.4 mm does not.  Tags are laid about as
+        far apart as the wall is thick, so a step in tag spacings samples the
+        wall alike at any heart size.
     tags : TagOptions or mapping of str to TagOptions, optional
         What is known of the tags (spacing mm, angles deg, grid or stripes), for
         every plane or by plane name (``"LA2"``) or kind (``"SA"``, ``"LA"``);
@@ -88,7 +93,7 @@ class SDMParameters:
     neighbors: int = 12
     spacing: float | None = None
     reference_frame: int = 0
-    dense_spacing: float | None = 0.3
+    dense_spacing: float | Literal["auto"] | None = "auto"
     tags: TagSpec = None
     tracking: dict = field(default_factory=dict)
 
@@ -101,11 +106,12 @@ class SDMParameters:
             raise ParameterError(f"gamma must be >= 0 mm or None, got {self.gamma}")
         if self.spacing is not None and not self.spacing > 0:
             raise ParameterError(f"spacing must be > 0 mm or None, got {self.spacing}")
-        if self.dense_spacing is not None and not (
-            np.isfinite(self.dense_spacing) and self.dense_spacing > 0
+        if self.dense_spacing not in (None, "auto") and not (
+            isinstance(self.dense_spacing, int | float)
+            and np.isfinite(self.dense_spacing) and self.dense_spacing > 0
         ):
             raise ParameterError(
-                f"dense_spacing must be > 0 mm or None, got {self.dense_spacing}"
+                f"dense_spacing must be > 0 mm, 'auto' or None, got {self.dense_spacing!r}"
             )
         per_plane = {"tag_spacing", "tag_angles", "tag_pattern", "lattice"} & set(self.tracking)
         if per_plane:

@@ -148,7 +148,8 @@ def test_cli_dense_spacing_option():
 
     args = ["run", "--sa", "a", "--labels", "b", "--out", "c"]
     parse = build_parser().parse_args
-    assert _parameters(parse(args)).dense_spacing == SDMParameters().dense_spacing == 0.3
+    assert _parameters(parse(args)).dense_spacing == SDMParameters().dense_spacing == "auto"
+    assert _parameters(parse([*args, "--dense-spacing", "auto"])).dense_spacing == "auto"
     assert _parameters(parse([*args, "--dense-spacing", "none"])).dense_spacing is None
     assert _parameters(parse([*args, "--dense-spacing", "0.2"])).dense_spacing == 0.2
 

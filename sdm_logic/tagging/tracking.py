@@ -20,6 +20,7 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy import ndimage
@@ -42,6 +43,10 @@ _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
 _HANDOFF_CHECK = 0.9  # look for the signed SPAMM family every frame below this x ED tag SNR
 _HANDOFF_SNR = 6.0  # least tag SNR of the signed family at the hand-off
 _HANDOFF_RATIO = 1.0  # ... and at least the tag family's SNR
+MAX_MOTION_TAGS = 10 / 7
+"""Default ``max_motion`` of :func:`track_plane`, tag spacings (1.0 mm at 0.7 mm mouse tags)."""
+DENSE_STEP_TAGS = 3 / 7
+"""``dense_spacing="auto"`` of :func:`track_plane`, tag spacings (0.3 mm at 0.7 mm mouse tags)."""
 
 
 def _validate(images, mask, name) -> tuple[np.ndarray, np.ndarray]:
@@ -165,9 +170,9 @@ class _Settings:
     passes: int
     smooth_frames: int
     tag_lines: bool
-    dense_spacing: float | None
+    dense_spacing: float | str | None
     dense_sigma: float
-    max_motion: float
+    max_motion: float | None
     min_tag_snr: float
     banks: dict
 
@@ -182,7 +187,8 @@ class _PlaneTracker:
         k = lattice.wavevectors
         self.k, self.opt, self.name, self.geometry, self.m = k, opt, name, geometry, m
         self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
-        self.motion_px = opt.max_motion / float(geometry.spacing.min())
+        self.motion_px = MAX_MOTION_TAGS * self.spacing if opt.max_motion is None \
+            else opt.max_motion / float(geometry.spacing.min())
         jj, ii = np.nonzero(dilate(m, self.motion_px + 2))
         self.lo = np.array([ii.min(), jj.min()])
         crop = (slice(self.lo[1], jj.max() + 1), slice(self.lo[0], ii.max() + 1))
@@ -215,8 +221,7 @@ class _PlaneTracker:
             what = "tag intersection" if len(k) == 2 else "tag line"
             raise TrackingError(f"{self.name}: no {what} inside the ED myocardium mask")
         self.ctrl, self.n_tag = ctrl, len(ctrl)
-        step = None if opt.dense_spacing is None else \
-            opt.dense_spacing / float(self.geometry.spacing.min())
+        step = _dense_step_px(opt.dense_spacing, self.spacing, self.geometry)
         sel = dense_grid(dense, ctrl, self.lo, step) if step is not None else np.zeros(0, int)
         self.sel = sel
         self.kind = np.concatenate([kind, np.full(len(sel), DENSE)])
@@ -369,9 +374,9 @@ def track_plane(
     passes: int = 2,
     smooth_frames: int = 1,
     tag_lines: bool = True,
-    dense_spacing: float | None = None,
+    dense_spacing: float | Literal["auto"] | None = None,
     dense_sigma: float = 0.5,
-    max_motion: float = 1.0,
+    max_motion: float | None = None,
     min_tag_snr: float = 4.0,
     plane_index: int = 0,
     name: str = "plane",
@@ -418,19 +423,22 @@ def track_plane(
     tag_lines : bool
         Grids: add tag-line points midway between intersections (one observed
         direction).  Stripes always give tag-line points.
-    dense_spacing : float, optional
+    dense_spacing : float or "auto", optional
         Also return the dense pixel tracks of the ED myocardial pixels on a grid
-        of this step, mm (rounded to whole pixels, at least 1), as observations
+        of this step, mm (rounded to whole pixels, at least 1; ``"auto"``:
+        :data:`DENSE_STEP_TAGS` = 3/7 of the plane's mean tag spacing), as observations
         of both in-plane directions (one, the tag normal, for stripes;
         ``kind == DENSE``); grid pixels closer than half a step to a tag point
         are left out.  None: tag points only.
     dense_sigma : float
         Window (Gaussian standard deviation, nominal tag spacings) of the local
         tag-model fits that place the dense tracks of a grid (see Notes).
-    max_motion : float
+    max_motion : float, optional
         Largest plausible distance of myocardium from its ED mask, mm: the
         analysed region is the ED mask dilated by it (plus 2 pixels) and points
-        beyond it are flagged invalid.
+        beyond it are flagged invalid.  None: :data:`MAX_MOTION_TAGS` = 10/7 of
+        the plane's mean tag spacing (tags are laid about as far apart as the
+        wall is thick, so this follows the size of the heart).
     min_tag_snr : float
         Points whose tag amplitude is below this many times the amplitude of
         pure image noise (noise estimated per frame) have lost tag contrast and
@@ -508,17 +516,29 @@ def track_plane(
 
 def _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, dense_spacing,
               dense_sigma, max_motion, min_tag_snr, banks, name) -> _Settings:
-    if not 0.1 <= sigma <= 2.0 or max_motion <= 0 or min_tag_snr < 0 or passes < 1:
+    bad_motion = max_motion is not None and not max_motion > 0
+    if not 0.1 <= sigma <= 2.0 or bad_motion or min_tag_snr < 0 or passes < 1:
         raise ParameterError(
-            f"{name}: tracking needs 0.1 <= sigma <= 2, max_motion > 0, min_tag_snr >= 0, "
-            "passes >= 1"
+            f"{name}: tracking needs 0.1 <= sigma <= 2, max_motion > 0 mm or None, "
+            "min_tag_snr >= 0, passes >= 1"
         )
-    if dense_spacing is not None and not (np.isfinite(dense_spacing) and dense_spacing > 0):
-        raise ParameterError(f"dense_spacing must be > 0 mm or None, got {dense_spacing}")
+    if dense_spacing not in (None, "auto") and not (
+        isinstance(dense_spacing, int | float) and np.isfinite(dense_spacing) and dense_spacing > 0
+    ):
+        raise ParameterError(f"dense_spacing must be > 0 mm, 'auto' or None, got {dense_spacing!r}")
     if not 0.2 <= dense_sigma <= 2.0:
         raise ParameterError(f"{name}: tracking needs 0.2 <= dense_sigma <= 2, got {dense_sigma}")
     return _Settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines,
                      dense_spacing, dense_sigma, max_motion, min_tag_snr, banks)
+
+
+def _dense_step_px(dense_spacing, tag_px: float, geometry: PlaneGeometry) -> float | None:
+    """Grid step of the dense tracks, pixels: mm converted, ``"auto"`` from the tag spacing."""
+    if dense_spacing is None:
+        return None
+    if dense_spacing == "auto":
+        return DENSE_STEP_TAGS * tag_px
+    return dense_spacing / float(geometry.spacing.min())
 
 
 def _sample(values: float | np.ndarray, x: np.ndarray) -> np.ndarray:
