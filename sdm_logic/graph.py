@@ -79,6 +79,38 @@ def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return arr
 
 
+_TIE_DECIMALS = 8
+"""Distances equal to this many digits of the typical spacing are ties (see :func:`_nearest`)."""
+
+
+def _nearest(tree: cKDTree, pts: np.ndarray, k: int) -> np.ndarray:
+    """Indices (n, k) of each point's ``k`` nearest other points, ties broken by index.
+
+    On a regular lattice many neighbours are exactly equidistant; which of them
+    a k-d tree returns depends on rounding, so the same cloud in other units
+    (x10) would get another graph.  Distances are compared rounded to
+    ``_TIE_DECIMALS`` digits of the median nearest-neighbour distance, and
+    equal ones are taken in index order; more candidates are fetched until no
+    row's tie group is cut.
+    """
+    n = len(pts)
+    q = min(n, 2 * k + 1)
+    while True:
+        dist, idx = tree.query(pts, k=q)
+        if np.any(dist[:, 1] == 0):
+            raise InputError("points: duplicate points found; remove repeated positions")
+        unit = float(np.median(dist[:, 1]))
+        key = np.round(dist / unit, _TIE_DECIMALS)
+        cut = q < n and bool(np.any(key[:, k] == key[:, q - 1]))
+        if not cut:
+            break
+        q = min(n, 2 * q)
+    order = np.lexsort((idx, key), axis=1)
+    ranked = np.take_along_axis(idx, order, axis=1)
+    ranked = ranked[ranked != np.arange(n)[:, None]].reshape(n, q - 1)
+    return ranked[:, :k]
+
+
 def build_graph(
     points: np.ndarray, *, neighbors: int = 12, radius: float | None = None
 ) -> NeighborGraph:
@@ -119,9 +151,8 @@ def build_graph(
     else:
         if not 3 <= neighbors < n:
             raise GraphError(f"neighbors must be in [3, {n - 1}] for {n} points, got {neighbors}")
-        _, idx = tree.query(pts, k=neighbors + 1)
         rows = np.repeat(np.arange(n), neighbors)
-        pairs = np.column_stack([rows, idx[:, 1:].ravel()])
+        pairs = np.column_stack([rows, _nearest(tree, pts, neighbors).ravel()])
     pairs = np.sort(pairs, axis=1)
     pairs = np.unique(pairs[pairs[:, 0] != pairs[:, 1]], axis=0)
     edges = np.concatenate([pairs, pairs[:, ::-1]])
