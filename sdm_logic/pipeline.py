@@ -48,11 +48,16 @@ class SDMParameters:
     method : {"ldm", "l1", "l1l2"}, default "l1l2"
         Eq. 3, 4 or 5 of the paper.
     lam : float, default 10.0
-        Stiffness weight ``lambda`` of the external energy.  The paper gives no
-        value; 10 is measured on the phantom (``benchmarks/bench_accuracy.py``):
-        at 1 the internal energy smooths the transmural gradient away (radial
-        strain) and SDM-L1+L2 takes true thickening for outliers, above ~30
-        the fit follows tracking noise and LDM's missing-data iterations slow.
+        Stiffness weight ``lambda`` of the external energy, dimensionless: the
+        affine transforms act on coordinates normalised by the model's RMS
+        radius and the neighbour weights are relative to its median edge, so
+        ``||K T||^2`` and ``||D_c T - V'_c||^2`` are both mm^2 and a study in
+        other units (every length x10) gets the same fit, scaled.  The paper
+        gives no value; 10 is measured on the phantom
+        (``benchmarks/bench_accuracy.py``): at 1 the internal energy smooths the
+        transmural gradient away (radial strain) and SDM-L1+L2 takes true
+        thickening for outliers, above ~30 the fit follows tracking noise and
+        LDM's missing-data iterations slow.
     gamma : float or None, default None
         Sparsity weight of Eq. 5, mm; None = one tenth of the median neighbour
         distance of the model (paper, Sec. 3.1).
@@ -404,7 +409,7 @@ def analyze(
     study : CineStudy
         SA planes (and optional LA planes) with ED label maps.
     params : SDMParameters, optional
-        Defaults: SDM-L1+L2, ``lam = 1``, default ``gamma``.
+        Defaults: SDM-L1+L2, ``lam = 10``, default ``gamma``.
     progress : callable, optional
         ``progress(fraction, message)``; returning False cancels the analysis
         (:class:`~sdm_logic.errors.CancelledError`).
