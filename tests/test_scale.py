@@ -19,10 +19,11 @@ from sdm_logic.solver import SparseDeformableModel
 
 LENGTH, TIME = 10.0, 8.0
 SMALL = PhantomParameters(
-    n_frames=4, supersampling=1, slice_samples=1, pixel_spacing=0.14, image_size=(100, 100)
+    n_frames=10, supersampling=1, slice_samples=1, pixel_spacing=0.14, image_size=(100, 100)
 )
-"""A quick mouse study (5 pixels per tag period, like a clinical one); its x10 version has
-pixel for pixel the same images and labels (checked below)."""
+"""A quick mouse study (5 pixels per tag period, like a clinical one) that is still tracked
+well (ES median error 0.06 mm of 0.54 mm motion, verdict good); its x10 version has pixel for
+pixel the same images and labels (checked below)."""
 
 
 @pytest.fixture(scope="module")
