@@ -12,9 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sdm_logic.errors import ParameterError
 from sdm_logic.graph import build_graph
 from sdm_logic.phantom import PhantomParameters, simulate
-from sdm_logic.pipeline import analyze
+from sdm_logic.pipeline import SDMParameters, analyze
 from sdm_logic.solver import SparseDeformableModel
 
 LENGTH, TIME = 10.0, 8.0
@@ -89,3 +90,11 @@ def test_scaled_study_gives_scaled_displacements_and_equal_strain(pair):
     assert np.nanmax(np.abs(b.curves.values - a.curves.values)) < 0.01
     assert np.array_equal(np.isnan(a.curves.values), np.isnan(b.curves.values))
     assert a.quality.verdict == b.quality.verdict
+
+
+@pytest.mark.parametrize("value", ["fine", -0.3, float("nan"), [0.3]])
+def test_dense_spacing_accepts_mm_auto_or_none_only(value):
+    assert SDMParameters(dense_spacing=0.3).dense_spacing == 0.3
+    assert SDMParameters(dense_spacing=None).dense_spacing is None
+    with pytest.raises(ParameterError, match="dense_spacing"):
+        SDMParameters(dense_spacing=value)
