@@ -287,6 +287,18 @@ def _check_study(study: CineStudy) -> None:
         raise InputError(f"study {study.name}: planes {missing} have no ED label map")
 
 
+def _drop_off_model(used: np.ndarray, dropped: np.ndarray) -> list[str]:
+    """Unmark (in place) the used tracks the model left out; a note when there are any."""
+    if not dropped.any():
+        return []
+    used[np.flatnonzero(used)[dropped]] = False
+    return [
+        f"{dropped.sum()} of {len(dropped)} tracked points lie beyond the model's myocardium "
+        "(more than two model spacings from the fitted wall and the labelled myocardium) and "
+        "were dropped"
+    ]
+
+
 def _prepare(
     study: CineStudy, params: SDMParameters, progress: Progress | None, timings: dict
 ) -> tuple[ControlTracks, np.ndarray, np.ndarray, MeshlessModel, list[str], dict]:
@@ -319,6 +331,7 @@ def _prepare(
         progress=_stage(progress, 0.5, 0.6, "building the meshless model"),
     )
     timings["model"] = time.perf_counter() - t0
+    notes += _drop_off_model(used, model.dropped_controls)
     return tracks, basis, used, model, notes, geometry
 
 

@@ -48,6 +48,7 @@ def summary_of(result: AnalysisResult) -> dict[str, Any]:
         "tag_geometry": result.tag_geometry,
         "model_points": int(len(result.model.points)),
         "control_points": int(result.used.sum()),
+        "dropped_control_points": int(result.model.dropped_controls.sum()),
         "tracked_points": int(len(result.used)),
         "invalid_observations": int((~result.tracks.valid[:, result.used]).sum()),
         "gross_errors_per_frame": result.gross_errors().tolist(),

@@ -21,6 +21,9 @@ __all__ = ["MeshlessModel", "build_model"]
 MAX_POINTS = 50_000
 """Refuse clouds larger than this (the solver's normal matrix is 12n x 12n)."""
 
+MAX_DROPPED = 0.05
+"""Largest fraction of the control points that may lie beyond the model and be dropped."""
+
 
 @dataclass
 class MeshlessModel:
@@ -50,6 +53,10 @@ class MeshlessModel:
         The contour points the surfaces were fitted to.
     fit_info : dict
         Per CPD stage ``(sigma2 mm^2, iterations, converged)``.
+    dropped_controls : ndarray of shape (m_given,), bool
+        Given control points left out, beyond the model's myocardium (more
+        than two spacings from the fitted wall and from every labelled
+        myocardium pixel); ``control_idx`` holds the others.
     """
 
     points: np.ndarray
@@ -64,6 +71,7 @@ class MeshlessModel:
     spacing: float
     contours: Contours
     fit_info: dict = field(default_factory=dict)
+    dropped_controls: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
     @property
     def n_points(self) -> int:
@@ -108,7 +116,9 @@ def build_model(
         :func:`extract_contours`) or contour points.
     control_points : ndarray of shape (m, 3), optional
         ED control points (e.g. ``ControlTracks.ed_positions``) inserted as
-        model points, mm LPS.
+        model points, mm LPS.  Up to :data:`MAX_DROPPED` of them may lie
+        beyond the model's myocardium: they are left out
+        (``MeshlessModel.dropped_controls``).
     spacing : float, optional
         Target point spacing, mm; default 2.5 in-plane pixels.
     neighbors : int, default 12
@@ -142,7 +152,8 @@ def build_model(
     InputError
         Unusable labels (see :func:`extract_contours`) or control points.
     GeometryError
-        Labels off their image grid, apex/base undecidable, control points off the model.
+        Labels off their image grid, apex/base undecidable, more than
+        :data:`MAX_DROPPED` of the control points off the model.
     ParameterError
         Non-positive spacing or a cloud over ``MAX_POINTS`` points.
     """
@@ -178,15 +189,20 @@ def build_model(
         data_spacing=2 * contours.pixel_spacing,
         progress=progress,
     )
-    lattice = lattice_points(fit, spacing, inset, max_points=MAX_POINTS)
+    def seen(points: np.ndarray) -> np.ndarray:
+        return contours.labelled_myocardium(points, reach=spacing)
+
+    lattice = lattice_points(fit, spacing, inset, max_points=MAX_POINTS, seen=seen)
     if len(lattice) < 2 * neighbors:
         raise ParameterError(
             f"spacing {spacing:.3g} mm leaves only {len(lattice)} points in the wall; "
             "use a smaller spacing"
         )
-    points, control_idx = insert_controls(lattice, control_points, spacing)
+    points, control_idx, dropped = insert_controls(
+        lattice, control_points, spacing, max_dropped=MAX_DROPPED
+    )
     graph = build_graph(points, neighbors=neighbors)
-    cells = tetrahedra(points, fit, spacing)
+    cells = tetrahedra(points, fit, spacing, seen=seen)
     base_center = fit.origin + fit.t_base * fit.axis
     endo = fit.endo.clip(normal=fit.axis, origin=base_center, invert=True)
     epi = fit.epi.clip(normal=fit.axis, origin=base_center, invert=True)
@@ -204,4 +220,5 @@ def build_model(
         spacing=float(spacing),
         contours=contours,
         fit_info=fit.stages,
+        dropped_controls=dropped,
     )

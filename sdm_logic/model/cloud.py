@@ -4,10 +4,16 @@ Points form a cubic lattice of side ``spacing`` aligned with the cardiac frame
 (layers perpendicular to the long axis).  A lattice point is kept when it lies
 inside the fitted wall by at least ``inset * spacing`` from both surfaces and
 below the base plane by as much, a margin against surface errors that would
-otherwise put boundary points outside the true wall.
+otherwise put boundary points outside the true wall.  It is also kept when a
+labelled plane sees myocardium there (``seen``): the fitted surfaces interpolate
+between sparse slices and may miss part of the wall a slice shows (a ring the
+fit folds onto, an apical slice cutting the wall obliquely), and the labels are
+the data.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import pyvista as pv
@@ -57,10 +63,39 @@ def wall_depth(fit: SurfaceFit, points: np.ndarray) -> np.ndarray:
     return np.minimum(np.minimum(d_endo, d_epi), d_base)
 
 
+Seen = Callable[[np.ndarray], np.ndarray]
+"""``seen(points (k, 3) mm) -> (k,) bool``: points in myocardium a labelled plane shows."""
+
+
+def _kept(fit: SurfaceFit, pts: np.ndarray, depth: float, seen: Seen | None) -> np.ndarray:
+    """Points at least ``depth`` inside the fitted wall, or seen as myocardium."""
+    keep = wall_depth(fit, pts) >= depth
+    if seen is not None:
+        keep[~keep] = seen(pts[~keep])
+    return keep
+
+
 def lattice_points(
-    fit: SurfaceFit, spacing: float, inset: float, *, max_points: int = 50_000
+    fit: SurfaceFit,
+    spacing: float,
+    inset: float,
+    *,
+    max_points: int = 50_000,
+    seen: Seen | None = None,
 ) -> np.ndarray:
-    """Cubic-lattice points inside the fitted wall, ndarray of shape (n, 3), mm.
+    """Cubic-lattice points inside the fitted wall or seen as myocardium, (n, 3), mm.
+
+    Parameters
+    ----------
+    fit : SurfaceFit
+    spacing : float
+        Lattice side, mm.
+    inset : float
+        Points keep ``inset * spacing`` from the fitted surfaces and the base.
+    max_points : int, default 50000
+    seen : callable, optional
+        Points it accepts are kept wherever they lie below the base plane
+        (two extra lattice layers below the fitted apex are searched).
 
     Raises
     ------
@@ -75,12 +110,13 @@ def lattice_points(
     r_max = float(np.max(np.hypot(rel[:, 0], rel[:, 1])))
     c = np.arange(-np.ceil(r_max / spacing), np.ceil(r_max / spacing) + 1) * spacing
     t_top = fit.t_base - spacing / 2
-    z = t_top - np.arange(int(np.ceil((t_top - t[below].min()) / spacing)) + 1) * spacing
+    t_low = t[below].min() - (0 if seen is None else 2 * spacing)
+    z = t_top - np.arange(int(np.ceil((t_top - t_low) / spacing)) + 1) * spacing
     gx, gy, gz = np.meshgrid(c, c, z, indexing="ij")
     local = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
     local = local[np.hypot(local[:, 0], local[:, 1]) <= r_max + spacing]
     pts = fit.origin + local @ E.T
-    pts = pts[wall_depth(fit, pts) >= inset * spacing]
+    pts = pts[_kept(fit, pts, inset * spacing, seen)]
     if len(pts) > max_points:
         raise ParameterError(
             f"spacing {spacing:.3g} mm gives {len(pts)} points (> {max_points}); "
@@ -90,9 +126,18 @@ def lattice_points(
 
 
 def insert_controls(
-    lattice: np.ndarray, control_points: np.ndarray | None, spacing: float, *, min_gap: float = 0.3
-) -> tuple[np.ndarray, np.ndarray]:
+    lattice: np.ndarray,
+    control_points: np.ndarray | None,
+    spacing: float,
+    *,
+    min_gap: float = 0.3,
+    max_dropped: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Append control points to the lattice, removing lattice points next to them.
+
+    Control points farther than two spacings from every lattice point lie
+    beyond the model's myocardium; up to a fraction ``max_dropped`` of them are
+    dropped (not inserted), more are an error.
 
     Parameters
     ----------
@@ -103,54 +148,70 @@ def insert_controls(
         Lattice spacing, mm.
     min_gap : float, default 0.3
         Lattice points closer than ``min_gap * spacing`` to a control point are removed.
+    max_dropped : float, default 0
+        Largest fraction of the control points that may be dropped as off the model.
 
     Returns
     -------
     points : ndarray of shape (n, 3)
-    control_idx : ndarray of shape (m,), int
-        Rows of ``points`` holding the control points, in their given order.
+    control_idx : ndarray of shape (m - d,), int
+        Rows of ``points`` holding the kept control points, in their given order.
+    dropped : ndarray of shape (m,), bool
+        Control points left out (beyond the model's myocardium).
 
     Raises
     ------
     InputError
         Malformed or duplicate control points.
     GeometryError
-        Control points farther than two spacings from the model's myocardium.
+        More than ``max_dropped`` of the control points farther than two
+        spacings from the model's myocardium.
     """
+    if not 0 <= max_dropped < 1:
+        raise ParameterError(f"max_dropped must be in [0, 1) (a fraction), got {max_dropped}")
+    none = np.zeros(0, dtype=int)
     if control_points is None:
-        return lattice, np.zeros(0, dtype=int)
+        return lattice, none, np.zeros(0, bool)
     ctrl = np.asarray(control_points, dtype=float)
     if ctrl.ndim != 2 or ctrl.shape[1] != 3 or not np.all(np.isfinite(ctrl)):
         raise InputError(
             f"control_points must be a finite (m, 3) array of ED positions in mm, got {ctrl.shape}"
         )
     if len(ctrl) == 0:
-        return lattice, np.zeros(0, dtype=int)
+        return lattice, none, np.zeros(0, bool)
     pairs = cKDTree(ctrl).query_pairs(1e-9 * spacing, output_type="ndarray")
     if len(pairs):
         i, j = pairs[0]
         raise InputError(f"control_points: rows {i} and {j} coincide; remove duplicates")
     d, _ = cKDTree(lattice).query(ctrl)
     far = d > 2 * spacing
-    if np.any(far):
+    if far.sum() > max_dropped * len(ctrl):
         raise GeometryError(
             f"control_points: {far.sum()} of {len(ctrl)} points lie up to {d.max():.2f} mm from "
-            "the myocardium of the model (> 2 spacings); they must be ED positions in the "
-            "myocardium, in the same LPS space as the images"
+            f"the myocardium of the model (> 2 spacings; at most {max_dropped:.0%} may be "
+            "dropped); they must be ED positions in the myocardium, in the same LPS space as "
+            "the images"
         )
+    ctrl = ctrl[~far]
     near, _ = cKDTree(ctrl).query(lattice, distance_upper_bound=min_gap * spacing)
     kept = lattice[~np.isfinite(near)]
-    return np.vstack([kept, ctrl]), np.arange(len(kept), len(kept) + len(ctrl))
+    return np.vstack([kept, ctrl]), np.arange(len(kept), len(kept) + len(ctrl)), far
 
 
 def tetrahedra(
-    points: np.ndarray, fit: SurfaceFit, spacing: float, *, max_edge: float = 2.0
+    points: np.ndarray,
+    fit: SurfaceFit,
+    spacing: float,
+    *,
+    max_edge: float = 2.0,
+    seen: Seen | None = None,
 ) -> np.ndarray:
     """Tetrahedra of the myocardium from a Delaunay triangulation of the points.
 
     Delaunay tetrahedra are kept when their centroid lies inside the fitted
-    wall, their longest edge is at most ``max_edge * spacing`` and their volume
-    is not degenerate; vertices are ordered for positive volume (VTK_TETRA).
+    wall (or is accepted by ``seen``, as in :func:`lattice_points`), their
+    longest edge is at most ``max_edge * spacing`` and their volume is not
+    degenerate; vertices are ordered for positive volume (VTK_TETRA).
 
     Returns
     -------
@@ -162,7 +223,8 @@ def tetrahedra(
     longest = np.linalg.norm(edges, axis=2).max(axis=1)
     vol = _signed_volume(points, tets)
     tets = tets[(longest <= max_edge * spacing) & (np.abs(vol) > 1e-3 * spacing**3)]
-    tets = tets[wall_depth(fit, points[tets].mean(axis=1)) > 0]
+    inside = np.nextafter(0.0, 1.0)  # depth > 0: strictly inside the fitted wall
+    tets = tets[_kept(fit, points[tets].mean(axis=1), inside, seen)]
     flip = _signed_volume(points, tets) < 0
     tets[flip] = tets[flip][:, [0, 2, 1, 3]]
     return tets

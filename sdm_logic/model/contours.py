@@ -45,6 +45,8 @@ class Contours:
         Unit long axis, apex -> base.
     pixel_spacing : float
         Smallest in-plane pixel size of the planes, mm.
+    myocardium : tuple of ndarray of shape (rows, cols), bool
+        ED myocardium mask of each plane (empty when the contours came without labels).
     """
 
     endo: np.ndarray
@@ -55,6 +57,38 @@ class Contours:
     kinds: tuple[str, ...]
     long_axis: np.ndarray
     pixel_spacing: float
+    myocardium: tuple[np.ndarray, ...] = ()
+
+    def labelled_myocardium(self, points: np.ndarray, reach: float) -> np.ndarray:
+        """Which points lie in the myocardium seen by a labelled plane.
+
+        A point is seen when it lies within ``reach`` of a plane (and within its
+        slab, half the slice thickness) and its projection falls on a pixel of
+        that plane's myocardium mask.
+
+        Parameters
+        ----------
+        points : ndarray of shape (k, 3)
+            Positions, mm LPS.
+        reach : float
+            Largest distance from a plane, mm.
+
+        Returns
+        -------
+        ndarray of shape (k,), bool
+            False for every point when ``myocardium`` is empty.
+        """
+        points = np.asarray(points, float)
+        seen = np.zeros(len(points), bool)
+        for geo, mask in zip(self.planes, self.myocardium, strict=False):
+            near = np.abs(geo.distance(points)) <= min(reach, geo.thickness / 2)
+            ij = np.rint(geo.physical_to_index(points[near])).astype(int)
+            rows, cols = mask.shape
+            inside = (ij[:, 0] >= 0) & (ij[:, 0] < cols) & (ij[:, 1] >= 0) & (ij[:, 1] < rows)
+            hit = np.zeros(len(ij), bool)
+            hit[inside] = mask[ij[inside, 1], ij[inside, 0]]
+            seen[np.flatnonzero(near)[hit]] = True
+        return seen
 
 
 @dataclass
@@ -237,4 +271,5 @@ def extract_contours(
         kinds=tuple(p.kind for p, _ in used),
         long_axis=axis,
         pixel_spacing=float(min(p.geometry.spacing.min() for p, _ in used)),
+        myocardium=tuple(m == myo_lab for _, m in used),
     )
