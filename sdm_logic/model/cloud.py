@@ -116,12 +116,34 @@ def lattice_points(
     local = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
     local = local[np.hypot(local[:, 0], local[:, 1]) <= r_max + spacing]
     pts = fit.origin + local @ E.T
-    pts = pts[_kept(fit, pts, inset * spacing, seen)]
+    pts = _without_sheets(pts[_kept(fit, pts, inset * spacing, seen)], spacing)
     if len(pts) > max_points:
         raise ParameterError(
             f"spacing {spacing:.3g} mm gives {len(pts)} points (> {max_points}); "
             "use a larger spacing"
         )
+    return pts
+
+
+def _without_sheets(pts: np.ndarray, spacing: float) -> np.ndarray:
+    """Remove lattice points whose neighbours within two spacings all lie in one plane.
+
+    A wall thinner than the lattice (where the fitted surfaces fold between
+    sparse slices) leaves such one-layer sheets; they hold no volume, and no
+    deformation gradient can be fitted on them.  Removal repeats until none is left.
+    """
+    while len(pts):
+        tree = cKDTree(pts)
+        pairs = tree.query_pairs(2 * spacing + 1e-9 * spacing, output_type="ndarray")
+        d = (pts[pairs[:, 1]] - pts[pairs[:, 0]]) / spacing
+        A = np.zeros((len(pts), 3, 3))
+        outer = d[:, :, None] * d[:, None, :]
+        np.add.at(A, pairs[:, 0], outer)
+        np.add.at(A, pairs[:, 1], outer)
+        flat = np.linalg.eigvalsh(A)[:, 0] <= 1e-6 * np.maximum(np.trace(A, axis1=1, axis2=2), 1)
+        if not flat.any():
+            break
+        pts = pts[~flat]
     return pts
 
 
