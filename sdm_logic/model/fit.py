@@ -10,6 +10,15 @@
    times the epicardial radius, low-rank kernel).  The composed transformation
    is applied to finer template surfaces for the output.
 
+Slices that stop short of the apex leave the apical template unobserved: it is
+placed by the template's profile through the most apical ring (see
+:func:`_apical_extent`), left out of the mixture (equally weighted mixture
+components would otherwise be pulled into the data, folding the surface onto
+the slice rings) and carried by the registration.  The non-rigid displacement
+of points other than the mixture centroids is the kernel-weighted mean of the
+centroids' displacements: the Gaussian-kernel expansion itself, solved with
+the small regularisation of a converged fit, oscillates away from its centres.
+
 Endo- and epicardium are registered jointly: one transformation moves both
 template surfaces, and labels restrict endocardial template points to
 endocardial contour points (and epi to epi).  A kernel wider than the wall
@@ -23,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyvista as pv
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from ..cpd import CPDResult, register_affine, register_nonrigid, register_rigid
 from .contours import Contours
@@ -124,8 +135,10 @@ def fit_surfaces(
     origin = origin - (origin @ axis) * axis  # the axis line, parametrised by x @ axis
     radial = contours.epi - origin - np.outer(t_epi, axis)
     radius = float(np.percentile(np.linalg.norm(radial, axis=1), 90))
-    t_apex, t_base = float(t_epi.min()), float(t_all.max())
-    s_z = (t_base - t_apex) / template.length
+    t_base = float(t_all.max())
+    t_apex, s_z = _apical_extent(
+        template, np.linalg.norm(radial, axis=1), t_epi, t_base, radius, data_spacing
+    )
 
     def init(p: np.ndarray) -> np.ndarray:
         """Template frame -> mm: radius and apex-base box of the data."""
@@ -135,14 +148,19 @@ def fit_surfaces(
         return origin + local @ E.T
 
     def point_sets(subdivisions: int, spacing: float) -> dict:
-        """Template points (moved by ``init``) and thinned data, labelled 0 endo / 1 epi."""
+        """Template points (moved by ``init``) and thinned data, labelled 0 endo / 1 epi.
+
+        Template points more than ``spacing`` beyond the most apical data are left out.
+        """
         endo_t, epi_t = template.surfaces(subdivisions, extended=False)
         x_endo, x_epi = _thin(contours.endo, spacing), _thin(contours.epi, spacing)
+        Y = init(np.vstack([endo_t.points, epi_t.points]))
+        observable = Y @ axis >= t_epi.min() - spacing
         return {
             "X": np.vstack([x_endo, x_epi]),
-            "Y": init(np.vstack([endo_t.points, epi_t.points])),
+            "Y": Y[observable],
             "x_labels": np.repeat([0, 1], [len(x_endo), len(x_epi)]),
-            "y_labels": np.repeat([0, 1], [endo_t.n_points, epi_t.n_points]),
+            "y_labels": np.repeat([0, 1], [endo_t.n_points, epi_t.n_points])[observable],
             "w": w,
         }
 
@@ -160,11 +178,73 @@ def fit_surfaces(
     stages = {name: _summary(r) for name, r in (("rigid", rig), ("affine", aff), ("nonrigid", non))}
 
     def warp(p: np.ndarray) -> np.ndarray:
-        return non.transform(aff.transform(rig.transform(init(p))))
+        q = aff.transform(rig.transform(init(p)))
+        return q + _carried(fine["Y"], non.moved - fine["Y"], q)
 
     endo_f, epi_f = template.surfaces(out_subdivisions)
     endo_f.points, epi_f.points = warp(np.asarray(endo_f.points)), warp(np.asarray(epi_f.points))
     return SurfaceFit(endo_f, epi_f, origin, axis, t_base, radius, stages)
+
+
+def _apical_extent(
+    template: LVTemplate,
+    r_epi: np.ndarray,
+    t_epi: np.ndarray,
+    t_base: float,
+    radius: float,
+    band: float,
+) -> tuple[float, float]:
+    """Apex position along the axis and axial scale of the template's placement, mm.
+
+    Parameters
+    ----------
+    template : LVTemplate
+    r_epi, t_epi : ndarray of shape (Np,)
+        Epicardial contour points: distance from the axis and position along it, mm.
+    t_base : float
+        Base plane along the axis, mm.
+    radius : float
+        Epicardial radius, mm.
+    band : float
+        The most apical points are those within ``band`` of the lowest, mm.
+
+    Returns
+    -------
+    t_apex, s_z : float
+        The template's apex goes to ``t_apex``, one template unit along the
+        axis to ``s_z`` mm.
+
+    Notes
+    -----
+    When the most apical points pass within a quarter radius of the axis (a
+    long-axis profile, a small apical disc), the apex is there and the
+    template spans it to the base.  Otherwise the slices stop short of the
+    apex (a ring round its blood pool): the template's epicardial spheroid is
+    placed so that its apical half has the median radius of those points at
+    their level and its base plane is the data's; the axial scale is kept
+    within 0.6 to 1.6 times ``radius`` (the template's proportions within 1.6).
+    """
+    t_low = float(t_epi.min())
+    apical = t_epi <= t_low + band
+    if r_epi[apical].min() < 0.25 * radius:
+        return t_low, (t_base - t_low) / template.length
+    a, c = template.epi_axes
+    rho = min(float(np.median(r_epi[apical])) / (a * radius), 0.95)
+    z_low = -c * np.sqrt(1 - rho**2)
+    s_z = float(np.clip((t_base - t_low) / (template.base - z_low), 0.6 * radius, 1.6 * radius))
+    return t_low - s_z * (z_low - template.apex[2]), s_z
+
+
+def _carried(centres: np.ndarray, moves: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Displacements ``(k, 3)`` of points: Gaussian-weighted mean of the centres' ``moves``.
+
+    The kernel width is the median distance of a centre to its nearest other
+    centre; far from every centre the nearest centres' displacement is kept.
+    """
+    h = float(np.median(cKDTree(centres).query(centres, k=2)[0][:, 1]))
+    d2 = cdist(points, centres, "sqeuclidean")
+    g = np.exp(-(d2 - d2.min(axis=1, keepdims=True)) / (2 * h**2))
+    return (g @ moves) / g.sum(axis=1, keepdims=True)
 
 
 def _summary(r: CPDResult) -> tuple[float, int, bool]:
