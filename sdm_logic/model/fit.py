@@ -177,12 +177,15 @@ def fit_surfaces(
     )
     stages = {name: _summary(r) for name, r in (("rigid", rig), ("affine", aff), ("nonrigid", non))}
 
-    def warp(p: np.ndarray) -> np.ndarray:
+    def warp(p: np.ndarray, label: int) -> np.ndarray:
+        """Template points of one surface (0 endo, 1 epi) to mm, carried by that surface."""
         q = aff.transform(rig.transform(init(p)))
-        return q + _carried(fine["Y"], non.moved - fine["Y"], q)
+        own = fine["y_labels"] == label
+        return q + _carried(fine["Y"][own], (non.moved - fine["Y"])[own], q)
 
     endo_f, epi_f = template.surfaces(out_subdivisions)
-    endo_f.points, epi_f.points = warp(np.asarray(endo_f.points)), warp(np.asarray(epi_f.points))
+    endo_f.points = warp(np.asarray(endo_f.points), 0)
+    epi_f.points = warp(np.asarray(epi_f.points), 1)
     return SurfaceFit(endo_f, epi_f, origin, axis, t_base, radius, stages)
 
 

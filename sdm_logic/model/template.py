@@ -44,13 +44,15 @@ class LVTemplate:
     base : float
         ``z`` of the anatomical base plane.
     extension : float
-        How far above ``base`` the surfaces continue (cut off after fitting).
+        How far above ``base`` the surfaces continue (cut off after fitting);
+        the registered template can end up to about a third of a unit below the
+        data's base plane.
     """
 
     epi_axes: tuple[float, float] = (1.0, 2.0)
     endo_axes: tuple[float, float] = (0.64, 1.75)
     base: float = 0.5
-    extension: float = 0.4
+    extension: float = 0.8
 
     def __post_init__(self) -> None:
         (ao, co), (ai, ci) = self.epi_axes, self.endo_axes
