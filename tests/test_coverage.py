@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from sdm_logic.errors import GeometryError
 from sdm_logic.imageio import PlaneGeometry
@@ -109,3 +110,16 @@ def test_coverage_variant_in_plane_motion_on_the_observed_region(analysed):
 
     ratio = np.median(in_plane(est - true)) / np.median(in_plane(true))
     assert ratio < 0.35
+
+
+def test_coverage_variant_model_reaches_the_apex(analysed):
+    """The apical cap below the last labelled slice is modelled (before: apex in the last ring)."""
+    phantom, result = analysed
+    model, motion = result.model, phantom.motion
+    assert np.linalg.norm(model.apex - motion.apex) < 3 * phantom.params.pixel_spacing
+    lo = min(p.geometry.origin @ motion.long_axis
+             for p in result.study.sa_planes if p.labels.any())
+    cap = motion.sample_myocardium(0.07)
+    cap = cap[cap @ motion.long_axis < lo]
+    d, _ = cKDTree(model.points).query(cap)
+    assert np.mean(d <= model.spacing) >= 0.8
