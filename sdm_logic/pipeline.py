@@ -332,6 +332,12 @@ def _prepare(
     )
     timings["tracking"] = time.perf_counter() - t0
     basis, used, notes = control_observations(study, tracks)
+    tracked = {study.planes[n].name for n in np.unique(tracks.plane)}
+    small = [p.name for p in study.planes if p.labels is not None and p.name not in tracked
+             and (p.labels == study.myocardium_label).any()]
+    if small:
+        notes.append(f"planes {small}: too little myocardium to show tags (apical cap or a "
+                     "grazing slice); not tracked")
     _report(progress, 0.5, "building the meshless model")
     t0 = time.perf_counter()
     model = build_model(

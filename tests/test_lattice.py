@@ -235,3 +235,32 @@ def test_phantom_stripes_and_untagged():
     smooth = np.abs(np.where(mask, 1.0, 0.3) + rng.normal(0, 1 / 15, img.shape))
     with pytest.raises(TrackingError, match="untagged"):
         detect_lattice(smooth, mask)
+
+
+def test_a_small_plane_without_tags_is_left_out_a_large_one_is_refused():
+    """An apical cap shows too little myocardium for its tags; a full slice without tags is bad
+    input."""
+    from sdm_logic.imageio import CinePlane, CineStudy
+    from sdm_logic.tagging import study_lattices
+
+    img, mask = tagged_disc(spacing=7.0, angles=(30.0, 120.0), snr=15.0)
+    rng = np.random.default_rng(3)
+    flat = np.abs(1 + rng.normal(0, 0.1, img.shape))
+    cap = np.zeros_like(mask)
+    cap[60:66, 60:66] = True  # 36 px: under 4 tag cells of 7 px
+    labels = (mask * 2).astype(np.int16)
+
+    def plane(images, lab, name, z):
+        geo = PlaneGeometry(np.array([0.0, 0.0, z]), np.eye(3), (1.0, 1.0), 1.0)
+        return CinePlane(np.stack([images, images]), geo, lab, "SA", name)
+
+    def study(*planes):
+        return CineStudy(list(planes), np.array([0.0, 0.05]), name="cap")
+
+    found = study_lattices(study(plane(img, labels, "SA0", 0.0),
+                                 plane(flat, (cap * 2).astype(np.int16), "SA1", 8.0)))
+    assert list(found) == ["SA0"]
+    with pytest.raises(TrackingError, match="SA1: no tag set"):
+        study_lattices(study(plane(img, labels, "SA0", 0.0), plane(flat, labels, "SA1", 8.0)))
+    with pytest.raises(TrackingError, match="no tag set"):
+        study_lattices(study(plane(flat, (cap * 2).astype(np.int16), "SA1", 8.0)))

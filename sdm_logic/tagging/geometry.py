@@ -25,7 +25,7 @@ from ..imageio import CineStudy, PlaneGeometry
 from .lattice import MIN_SPACING_PX, PARALLEL_DEG, TagLattice, canonical, detect_lattice
 
 __all__ = ["TagOptions", "TagSpec", "options_for", "parse_tag_options", "plane_lattice",
-           "study_lattices"]
+           "small_plane", "study_lattices"]
 
 PATTERNS = ("auto", "grid", "stripe")
 
@@ -208,18 +208,49 @@ def _check_lattice(lattice: TagLattice, px: np.ndarray, name: str) -> None:
         raise TrackingError(f"{name}: the two tag sets are (nearly) parallel; need a grid")
 
 
+SMALL_PLANE_CELLS = 4.0
+"""A plane whose ED myocardium covers fewer tag cells (tag spacing squared) than this is small:
+an apical cap or a slice grazing the base, whose tags may not be measurable."""
+
+
+def small_plane(mask: np.ndarray, spacing_px: float) -> bool:
+    """Whether an ED myocardium mask covers fewer than :data:`SMALL_PLANE_CELLS` tag cells."""
+    return bool(np.count_nonzero(mask) < SMALL_PLANE_CELLS * spacing_px**2)
+
+
 def study_lattices(study: CineStudy, tags: TagSpec = None) -> dict[str, TagLattice]:
-    """Tag lattices of every plane with myocardium in its ED label map, by plane name."""
+    """Tag lattices of every plane with myocardium in its ED label map, by plane name.
+
+    A small plane (:func:`small_plane`, at the median tag spacing of the planes
+    whose tags were found) whose tags cannot be found is left out: it has too
+    little myocardium to show them.  Any other failure is an error.
+
+    Raises
+    ------
+    TrackingError
+        A plane that is not small has no measurable tags, or no plane has.
+    """
     _check_keys(tags, study)
-    out = {}
+    out, failed = {}, []
     for p in study.planes:
         if p.labels is None:
             continue
         mask = p.labels == study.myocardium_label
-        if mask.any():
+        if not mask.any():
+            continue
+        try:
             out[p.name] = plane_lattice(
                 p.images[0], mask, p.geometry, options_for(tags, p.name, p.kind), name=p.name
             )
+        except TrackingError as error:
+            failed.append((mask, error))
+    if failed:
+        if not out:
+            raise failed[0][1]
+        spacing = float(np.median([lat.spacing_px().mean() for lat in out.values()]))
+        for mask, error in failed:
+            if not small_plane(mask, spacing):
+                raise error
     return out
 
 

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import CancelledError, GeometryError, InputError, ParameterError, TrackingError
 from ..imageio import CineStudy, PlaneGeometry
-from .geometry import TagOptions, TagSpec, plane_lattice, study_lattices
+from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
 from .lattice import TagLattice, signed_family, signed_targets
 from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
@@ -666,7 +666,7 @@ def track_study(
     lattices : dict of str to TagLattice, optional
         Tag lattices by plane name, already found (e.g. by
         :func:`~sdm_logic.tagging.geometry.study_lattices`); ``tags`` is then
-        not used.
+        not used and planes without one are not tracked.
     workers : int
         Planes tracked in parallel threads.
     progress : callable, optional
@@ -678,7 +678,9 @@ def track_study(
     Returns
     -------
     ControlTracks
-        All planes' points, ``plane`` indexing ``study.planes``.
+        All planes' points, ``plane`` indexing ``study.planes``.  A small plane
+        (:func:`~sdm_logic.tagging.geometry.small_plane`: an apical cap) without
+        a tag point in its myocardium contributes none.
     """
     for key in ("return_phase", "lattice", "tag_spacing", "tag_angles", "tag_pattern"):
         if key in options:
@@ -697,6 +699,7 @@ def track_study(
         )
     if lattices is None:
         lattices = study_lattices(study, tags)
+    jobs = [job for job in jobs if job[1].name in lattices]
     done, total, lock = [0], sum(p.images.shape[0] - 1 for _, p, _ in jobs), threading.Lock()
     cancelled = threading.Event()
 
@@ -716,9 +719,17 @@ def track_study(
 
     def run(job):
         n, p, mask = job
-        return track_plane(p.images, mask, p.geometry, lattice=lattices[p.name], plane_index=n,
-                           name=p.name, progress=report(p.name), **options)
+        lattice = lattices[p.name]
+        try:
+            return track_plane(p.images, mask, p.geometry, lattice=lattice, plane_index=n,
+                               name=p.name, progress=report(p.name), **options)
+        except TrackingError:
+            if small_plane(mask, float(lattice.spacing_px().mean())):
+                return None  # an apical cap without a tag point: nothing to track
+            raise
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        tracks = list(pool.map(run, jobs))
+        tracks = [t for t in pool.map(run, jobs) if t is not None]
+    if not tracks:
+        raise TrackingError(f"study {study.name}: no plane has tag points in its myocardium")
     return ControlTracks.concatenate(tracks)
