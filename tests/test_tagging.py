@@ -491,3 +491,17 @@ def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     assert np.median(errors[True]) < 0.5
     assert np.median(errors[True]) < 0.5 * np.median(errors[False])
     assert np.percentile(errors[True], 90) < np.percentile(errors[False], 90)
+
+
+def test_tracking_reports_every_frame_and_cancels_mid_plane(annulus):
+    from sdm_logic.errors import CancelledError
+
+    seen = []
+
+    def progress(done, total):
+        seen.append((done, total))
+        return done < 3  # False at frame 3: cancel
+
+    with pytest.raises(CancelledError, match="frame 3"):
+        track_plane(annulus["images"], annulus["mask"], _geometry(), progress=progress)
+    assert seen == [(1, 19), (2, 19), (3, 19)]
