@@ -149,3 +149,12 @@ class SyntheticResult:
         values = np.stack([self.strain[c] for c in COMPONENTS], axis=-1)  # (F, n, 6)
         return sdm_strain.curves(SimpleNamespace(values=values, segments=self.segments),
                                  frame_times=self.frame_times)
+
+
+def scene_nodes(scene, cls: str) -> list:
+    """All nodes of MRML class ``cls`` in ``scene`` (the collection is released)."""
+    collection = scene.GetNodesByClass(cls)
+    try:
+        return [collection.GetItemAsObject(k) for k in range(collection.GetNumberOfItems())]
+    finally:
+        collection.UnRegister(None)

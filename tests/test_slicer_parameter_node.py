@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import slicer_parameter_node as wrapper  # noqa: E402
 from slicer_app_stub import load_sdm, slicer_app  # noqa: E402
+from slicer_synthetic import scene_nodes  # noqa: E402
 
 SDM_PY = Path(__file__).resolve().parents[1] / "SDMExtension" / "SDM" / "SDM.py"
 
@@ -139,7 +140,7 @@ def test_round_trip_through_the_scene(sdm_module):
     target.SetLoadFromXMLString(1)
     target.SetSceneXMLString(text)
     target.Import()
-    imported = [n for n in _nodes(target, "vtkMRMLScriptedModuleNode") if n.GetName() == "SDM"]
+    imported = [n for n in scene_nodes(target, "vtkMRMLScriptedModuleNode") if n.GetName() == "SDM"]
     assert len(imported) == 1
     again = sdm_module.SDMParameterNode(imported[0])
     for name, expected in chosen.items():
@@ -147,11 +148,3 @@ def test_round_trip_through_the_scene(sdm_module):
         assert value is not None and value.GetName() == expected, name
         assert value.GetScene() is target
     assert (again.method, again.lam, again.groupSparsity) == ("l1", 3.5, True)
-
-
-def _nodes(scene, cls: str) -> list:
-    collection = scene.GetNodesByClass(cls)
-    try:
-        return [collection.GetItemAsObject(k) for k in range(collection.GetNumberOfItems())]
-    finally:
-        collection.UnRegister(None)

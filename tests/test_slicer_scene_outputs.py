@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "SDMExtension" / "S
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import SDMLib  # noqa: E402
-from slicer_synthetic import COMPONENTS, SyntheticResult  # noqa: E402
+from slicer_synthetic import COMPONENTS, SyntheticResult, scene_nodes  # noqa: E402
 
 FRAMES = 5
 POINT_DATA = 0  # vtkAssignAttribute.POINT_DATA
@@ -64,12 +64,6 @@ def analysis(scene, rng):
     return cine, _add(scene, cine, name="SDM")
 
 
-def _nodes(scene, cls: str) -> list:
-    collection = scene.GetNodesByClass(cls)
-    try:
-        return [collection.GetItemAsObject(k) for k in range(collection.GetNumberOfItems())]
-    finally:
-        collection.UnRegister(None)
 
 
 @pytest.mark.parametrize("component", COMPONENTS)
@@ -89,7 +83,7 @@ def test_colouring_is_by_point_data(scene, analysis, component):
 
 def test_legend_shows_the_mesh_colouring(scene, analysis):
     _, out = analysis
-    legends = _nodes(scene, "vtkMRMLColorLegendDisplayNode")
+    legends = scene_nodes(scene, "vtkMRMLColorLegendDisplayNode")
     assert legends == [out.legend]
     display = out.mesh.GetDisplayNode()
     assert out.legend.GetPrimaryDisplayNode() is display
@@ -97,7 +91,7 @@ def test_legend_shows_the_mesh_colouring(scene, analysis):
     assert out.legend.GetID() in [out.mesh.GetNthDisplayNodeID(k)
                                   for k in range(out.mesh.GetNumberOfDisplayNodes())]
     SDMLib.select_component(scene, out.mesh_sequence, "Err")
-    assert _nodes(scene, "vtkMRMLColorLegendDisplayNode") == [out.legend]
+    assert scene_nodes(scene, "vtkMRMLColorLegendDisplayNode") == [out.legend]
     assert out.legend.GetTitleText() == "Err strain"
     assert display.GetColorNodeID() == out.color_table.GetID()
 
@@ -106,7 +100,7 @@ def test_only_the_shown_plot_series_exist(scene, analysis):
     _, out = analysis
     for component in ("Ecc", "Ell", "Erc"):
         SDMLib.select_component(scene, out.mesh_sequence, component)
-        series = _nodes(scene, "vtkMRMLPlotSeriesNode")
+        series = scene_nodes(scene, "vtkMRMLPlotSeriesNode")
         assert len(series) == out.chart.GetNumberOfPlotSeriesNodes() == 19
         assert {s.GetYColumnName().split()[1] for s in series} == {component}
         assert all(s.GetTableNode() is out.curves for s in series)
@@ -137,7 +131,7 @@ def test_links_survive_a_scene_import_that_renumbers_ids(scene, analysis, tmp_pa
     target.SetCacheManager(cache)
     target.SetURL(str(mrml))
     assert target.Import()
-    meshes = [n for n in _nodes(target, "vtkMRMLSequenceNode") if n.GetName() == "SDM mesh"]
+    meshes = [n for n in scene_nodes(target, "vtkMRMLSequenceNode") if n.GetName() == "SDM mesh"]
     assert len(meshes) == 1
     assert meshes[0].GetID() != out.mesh_sequence.GetID()  # the import renumbered
     linked = SDMLib.linked_outputs(meshes[0])
@@ -162,7 +156,7 @@ def test_a_rerun_replaces_its_own_nodes(scene, analysis, rng):
     assert all(n.GetScene() is scene for n in other.nodes() + second.nodes())
     browser = second.browser
     assert browser is first.browser
-    synced = [s.GetName() for s in _nodes(scene, "vtkMRMLSequenceNode")
+    synced = [s.GetName() for s in scene_nodes(scene, "vtkMRMLSequenceNode")
               if browser.IsSynchronizedSequenceNode(s, True)]
     assert sorted(synced) == sorted(["SA cine", "SDM mesh", "SDM endocardium", "SDM epicardium",
                                      "SDM other mesh", "SDM other endocardium",
