@@ -281,11 +281,15 @@ def _refine_on(img: np.ndarray, weight: np.ndarray, k: np.ndarray, step: float) 
     return canonical(k)
 
 
+def noise_sigma(image: np.ndarray) -> float:
+    """Robust image noise standard deviation: MAD of the 2x2 checkerboard difference."""
+    c = (image[:-1, :-1] - image[:-1, 1:] - image[1:, :-1] + image[1:, 1:]) / 2
+    return float(1.4826 * np.median(np.abs(c - np.median(c))))
+
+
 def _noise_amplitude(img: np.ndarray, weight: np.ndarray) -> float:
     """Coherent amplitude ``sigma sqrt(sum w^2) / sum w`` of white image noise (robust sigma)."""
-    c = (img[:-1, :-1] - img[:-1, 1:] - img[1:, :-1] + img[1:, 1:]) / 2
-    sigma = 1.4826 * np.median(np.abs(c - np.median(c)))
-    return float(max(sigma, 1e-12 * np.abs(img).max(), 1e-300)
+    return float(max(noise_sigma(img), 1e-12 * np.abs(img).max(), 1e-300)
                  * np.sqrt(np.sum(weight**2)) / np.sum(weight))
 
 

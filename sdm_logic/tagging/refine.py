@@ -286,6 +286,13 @@ class DenseRefiner:
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
 
+    def _inverse_gradients(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which points have a usable deformation gradient at ``positions`` (N, 2), and its
+        inverse (N, 2, 2) (identity where not)."""
+        grad = local_gradients(self.points, positions, self.nbr, self.use)
+        sane = np.all(np.isfinite(grad), axis=(1, 2)) & (np.abs(np.linalg.det(grad)) > 0.1)
+        return sane, np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
+
     def hand_off(
         self, nominal: np.ndarray, a: np.ndarray, image: np.ndarray, certainty: np.ndarray,
         positions: np.ndarray,
@@ -299,9 +306,7 @@ class DenseRefiner:
         """
         old_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
         self.nominal = np.asarray(nominal, float)
-        grad = local_gradients(self.points, positions, self.nbr, self.use)
-        sane = np.all(np.isfinite(grad), axis=(1, 2)) & (np.abs(np.linalg.det(grad)) > 0.1)
-        inv = np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
+        sane, inv = self._inverse_gradients(positions)
         self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))
         self.k = self.k0 @ inv
         measured, _, support = self.fit(image, certainty, positions, self.k)
@@ -317,9 +322,7 @@ class DenseRefiner:
         ``robust`` (N, 2) holds the points' positions in the robust dense field.
         """
         start = robust + self.offset
-        grad = local_gradients(self.points, start, self.nbr, self.use)
-        sane = np.all(np.isfinite(grad), axis=(1, 2)) & (np.abs(np.linalg.det(grad)) > 0.1)
-        inv = np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
+        sane, inv = self._inverse_gradients(start)
         k = np.where(sane[:, None, None], self.k0 @ inv, self.k)
         # d k / d x: the fit of k over the neighbours' ED positions, times dX/dx = F^-1
         dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)

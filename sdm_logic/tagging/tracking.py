@@ -30,7 +30,7 @@ from ..errors import CancelledError, GeometryError, InputError, ParameterError, 
 from ..imageio import CineStudy, PlaneGeometry
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
-from .lattice import TagLattice, signed_family, signed_targets
+from .lattice import TagLattice, noise_sigma, signed_family, signed_targets
 from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
@@ -324,7 +324,7 @@ class _PlaneTracker:
         filt = self._filter(k)
         cert = _certainty(xd[t], cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
         field = PhaseField(filt(self.frames[t], cert))
-        noise = filt.noise_amplitude(_noise_sigma(self.frames[t]), cert)
+        noise = filt.noise_amplitude(noise_sigma(self.frames[t]), cert)
         snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
         if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
@@ -340,7 +340,7 @@ class _PlaneTracker:
 
     def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
         """Noise amplitude of the Gabor responses of frame ``t``: a map under a certainty."""
-        return self.filt.noise_amplitude(_noise_sigma(self.frames[t]), certainty)
+        return self.filt.noise_amplitude(noise_sigma(self.frames[t]), certainty)
 
     # ------------------------------------------------------------ assembly
     def tracks(self, plane_index: int) -> ControlTracks:
@@ -559,12 +559,6 @@ def _sample(values: float | np.ndarray, x: np.ndarray) -> np.ndarray:
         return np.full(len(x), float(values))
     finite = np.where(np.isfinite(values), values, 1e300)
     return ndimage.map_coordinates(finite, [x[:, 1], x[:, 0]], order=1, mode="nearest")
-
-
-def _noise_sigma(image: np.ndarray) -> float:
-    """Robust image noise standard deviation: MAD of the 2x2 checkerboard difference."""
-    c = (image[:-1, :-1] - image[:-1, 1:] - image[1:, :-1] + image[1:, 1:]) / 2
-    return float(1.4826 * np.median(np.abs(c - np.median(c))))
 
 
 def _smooth_time(x, ok, half):
