@@ -24,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sdm", description="Sparse deformable models for tagged-MRI cardiac strain."
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    # each module registers its subcommand here; keep one block per subcommand
+    # build_parser registers every subcommand here; keep one block per subcommand
     ph = sub.add_parser(
         "phantom", help="write the tagged-MRI digital phantom (NIfTI + ground truth)"
     )

@@ -1,6 +1,6 @@
 """End-to-end analysis: cine study -> tag tracks -> meshless model -> motion -> strain.
 
-Every arrow of the data flow in ``ARCHITECTURE.md`` is one call here; the
+Every arrow of the data flow in ``docs/architecture.md`` is one call here; the
 parameters travel in one :class:`SDMParameters`.  The sparse deformable model
 is factorized once per study and serves every frame (and every method, in
 :func:`compare_methods`).

@@ -56,7 +56,7 @@ def in_wall(p: np.ndarray) -> np.ndarray:
 
 @dataclass
 class LVModel:
-    """The MeshlessModel fields strain/vtkio/report use (contracts.md)."""
+    """The MeshlessModel fields strain/vtkio/report use (``ModelLike``, ``GridModel``)."""
 
     points: np.ndarray
     control_idx: np.ndarray

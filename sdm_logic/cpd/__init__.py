@@ -18,8 +18,10 @@ centroids with the same label (e.g. endocardial template points by endocardial
 contour points), with one shared transformation and variance.  With a single
 label this is plain CPD.
 
-Everything is vectorised numpy; the E-step is dense ``(M, N)``, so this module
-is meant for point sets of a few thousand points.  The non-rigid variant can
+Everything is vectorised numpy; the E-step is dense ``(M, N)`` while the
+Gaussian is wide and switches to the pairs within a KD-tree cut-off once it is
+narrow (``_em._Problem.estep``), so this module is meant for point sets of a few
+thousand points.  The non-rigid variant can
 use a low-rank approximation of the Gaussian kernel, computed by a seeded
 randomised eigendecomposition.
 

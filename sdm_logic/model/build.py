@@ -19,7 +19,7 @@ from .template import LVTemplate
 __all__ = ["MeshlessModel", "build_model"]
 
 MAX_POINTS = 50_000
-"""Refuse clouds larger than this (the solver's normal matrix is 12n x 12n)."""
+"""Refuse clouds larger than this (the solver's normal matrix is 4n x 4n)."""
 
 MAX_DROPPED = 0.05
 """Largest fraction of the control points that may lie beyond the model and be dropped."""

@@ -7,7 +7,7 @@ control set and ``lam``.  Homogeneous coordinates are taken in *normalised*
 coordinates ``((x - c) / s, 1)``: a reparametrisation of ``T`` that leaves
 ``K T`` and ``D T`` (every energy and deformed position) unchanged and cuts the
 condition number of ``A`` by orders of magnitude
-(``shared/notes/solver-measurements.md``).
+(``benchmarks/README.md``, *Solver conditioning*).
 
 Everything the iterations need lives in control space.  With the factor, the
 *response* ``G_c = lam D_c A^-1 D_c^T`` (m, m) maps control targets to fitted

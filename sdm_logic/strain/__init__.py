@@ -27,9 +27,9 @@ Deformation gradient
 
 Strain
     Green-Lagrange ``E = (F^T F - I) / 2`` relative to the reference frame,
-    expressed in the cylindrical cardiac frame of the reference configuration
-    (``../shared/ARCHITECTURE.md``): radial ``r`` = outward, perpendicular to
-    the long axis; longitudinal ``l`` = along the long axis toward the base;
+    expressed in the cylindrical cardiac frame of the reference configuration:
+    radial ``r`` = outward, perpendicular to the long axis; longitudinal
+    ``l`` = along the long axis toward the base;
     circumferential ``c = l x r``.  Components in :data:`COMPONENTS` order;
     shears are tensor components (``Erc = r^T E c``), not engineering shears.
 
