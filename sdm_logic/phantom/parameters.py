@@ -1,7 +1,7 @@
 """Parameters of the digital phantom and their validation.
 
-Defaults describe a mouse tagged-MRI study at 7 T (see the README section on
-the phantom for the literature basis of each value).
+Defaults describe a mouse tagged-MRI study at 7 T (see ``docs/phantom.md`` for
+the literature basis of each value).
 """
 
 from __future__ import annotations
