@@ -76,11 +76,10 @@ def _path_problem(path: str, root: Path) -> str | None:
 
 def broken_references(page: Path, root: Path = ROOT) -> list[str]:
     """Links and quoted paths of one markdown page that do not resolve, one line each."""
-    problems = []
-    for line in _prose(page.read_text("utf-8")):
-        problems += [p for t in LINK.findall(line) if (p := _link_problem(t, page, root))]
-        for span in CODE.findall(line):
-            problems += [p for t in PATH.findall(span) if (p := _path_problem(t, root))]
+    text = "\n".join(_prose(page.read_text("utf-8")))  # a link's text may span lines
+    problems = [p for t in LINK.findall(text) if (p := _link_problem(t, page, root))]
+    for span in CODE.findall(text):
+        problems += [p for t in PATH.findall(span) if (p := _path_problem(t, root))]
     return problems
 
 
@@ -131,13 +130,13 @@ def test_the_checks_catch_broken_references(tmp_path):
         "[ok](docs/real.md) [ok](docs/real.md#a-real-heading-yes) [web](https://x.org/a.md)\n"
         "`pkg/mod.py` `pkg/*.py` `pkg/<name>.py` and `sdm run --out out/x.vtu`\n"
         "[gone](docs/missing.md) [bad anchor](docs/real.md#nope) ![img](docs/x.png)\n"
-        "`pkg/other.py`, `pkg/*.md`\n"
+        "`pkg/other.py`, `pkg/*.md` ![an image whose text\nspans two lines](docs/y.png)\n"
         "```\n[in a code block](not/checked.md) `not/checked.py`\n```\n",
         "utf-8",
     )
     problems = broken_references(page, tmp_path)
-    assert len(problems) == 5, problems
-    for word in ("missing.md", "#nope", "x.png", "pkg/other.py", "pkg/*.md"):
+    assert len(problems) == 6, problems
+    for word in ("missing.md", "#nope", "x.png", "pkg/other.py", "pkg/*.md", "y.png"):
         assert sum(word in p for p in problems) == 1, (word, problems)
     cite = tmp_path / "pkg" / "cites.py"
     cite.write_text('"""See ARCHITECTURE.md."""\n# fine\n# ../shared/notes/x\n', "utf-8")
