@@ -1,4 +1,4 @@
-"""README figure: the tag-angle convention of ``--tag-angles`` on real phantom images.
+"""Figure of ``docs/tagging.md``: the ``--tag-angles`` convention on real phantom images.
 
 Two ED planes of the phantom (an SA grid at 20/110 degrees, LA stripes), each
 with the tag sets detected by :func:`sdm_logic.tagging.detect_lattice` drawn as

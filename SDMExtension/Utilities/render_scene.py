@@ -12,7 +12,7 @@ proxy's mid SA slice at the same frame; the plot view draws the chart's plot
 series nodes (their table columns, colours and line widths, the chart's
 titles).  VTK renders off-screen, matplotlib lays out the two views.
 
-Usage (in the slicer-core environment, see README *Testing*)::
+Usage (in the slicer-core environment, see ``docs/slicer.md`` *Testing*)::
 
     python SDMExtension/Utilities/render_scene.py docs/images/slicer_scene.png
 """

@@ -5,7 +5,7 @@ every labelled plane (:mod:`.contours`) are fitted by a standard LV template
 (:mod:`.template`) with coarse-to-fine coherent point drift (:mod:`.fit`), and
 the fitted wall is filled with an evenly spaced point cloud, the control points,
 a neighbour graph and tetrahedra (:mod:`.cloud`, :mod:`.build`);
-:func:`render_model` draws the README figure.
+:func:`render_model` draws the figure of ``docs/model.md``.
 """
 
 from .build import MAX_POINTS, MeshlessModel, build_model

@@ -45,7 +45,7 @@ API
 
 ``write_phantom(ph, out_dir)`` writes ``sa.nii.gz``, ``la1.nii.gz`` ...
 (one per LA plane), the matching ``*_labels.nii.gz``, ``ground_truth.npz`` and
-``phantom.json``; ``preview_figure(ph, png)`` draws the README figure.
+``phantom.json``; ``preview_figure(ph, png)`` draws the figure of ``docs/phantom.md``.
 
 Guarantees (tested): ``inverse(forward(X))`` equals ``X`` to 1e-9 mm;
 ``det F = 1 - s(t) volume_change a`` lies in ``[1 - volume_change, 1]``
