@@ -20,6 +20,11 @@ CODE = re.compile(r"`([^`\n]+)`")
 # a quoted repository path: at least one folder, a file name with one of these suffixes
 PATH = re.compile(r"[\w.*-]+(?:/[\w.*-]+)+\.(?:py|md|png|ui|txt|toml|json)\b")
 FENCE = re.compile(r"^\s*```")
+# a repository path named in source code (docstrings, comments, defaults)
+SOURCE_PATH = re.compile(
+    r"(?<![\w/.])(?:docs|benchmarks|tests|sdm_logic|SDMExtension)(?:/[\w.*-]+)+"
+    r"\.(?:py|md|png|ui|txt|toml|json)\b"
+)
 OUTSIDE = re.compile(r"ARCHITECTURE\.md|shared/notes|\.\./shared/|contracts\.md")
 PRODUCT_SUFFIXES = {".py", ".md", ".txt", ".ui", ".json", ".cmake", ""}
 
@@ -83,6 +88,16 @@ def broken_references(page: Path, root: Path = ROOT) -> list[str]:
     return problems
 
 
+def source_path_problems(files: list[Path], root: Path = ROOT) -> list[str]:
+    """Repository paths named in source files that do not exist, ``file: path`` each."""
+    return [
+        f"{file}: {problem}"
+        for file in files
+        for path in SOURCE_PATH.findall(file.read_text("utf-8"))
+        if (problem := _path_problem(path, root))
+    ]
+
+
 def outside_citations(files: list[Path]) -> list[str]:
     """``file:line`` of every citation of notes outside the repository."""
     hits = []
@@ -115,6 +130,14 @@ def test_pages_exist_for_every_package():
         assert page in names
 
 
+def test_paths_named_in_the_code_exist():
+    files = [
+        p for folder in ("sdm_logic", "SDMExtension", "benchmarks", "tests")
+        for p in sorted((ROOT / folder).rglob("*.py")) if p.name != "test_docs.py"
+    ]
+    assert source_path_problems(files) == []
+
+
 def test_nothing_cites_notes_outside_the_repository():
     assert outside_citations(_product_files()) == []
 
@@ -138,6 +161,9 @@ def test_the_checks_catch_broken_references(tmp_path):
     assert len(problems) == 6, problems
     for word in ("missing.md", "#nope", "x.png", "pkg/other.py", "pkg/*.md", "y.png"):
         assert sum(word in p for p in problems) == 1, (word, problems)
+    src = tmp_path / "pkg" / "src.py"
+    src.write_text('"""See ``docs/real.md``, ``docs/gone.md``; writes out/docs/x.md."""\n', "utf-8")
+    assert [p.split("'")[1] for p in source_path_problems([src], tmp_path)] == ["docs/gone.md"]
     cite = tmp_path / "pkg" / "cites.py"
     cite.write_text('"""See ARCHITECTURE.md."""\n# fine\n# ../shared/notes/x\n', "utf-8")
     assert [h.split(":")[-2] for h in outside_citations([cite])] == ["1", "3"]
