@@ -22,9 +22,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from ._checks import check_points
 from .errors import GraphError, InputError
 
-__all__ = ["NeighborGraph", "build_graph", "check_points"]
+__all__ = ["NeighborGraph", "build_graph"]
 
 
 @dataclass(frozen=True)
@@ -61,22 +62,6 @@ class NeighborGraph:
         """Weighted adjacency matrix, sparse (n, n), symmetric."""
         i, j = self.edges.T
         return sp.csr_matrix((self.weights, (i, j)), shape=(self.n_points,) * 2)
-
-
-def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
-    """Validate a point array and return it as ``(n, 3)`` float64.
-
-    Raises
-    ------
-    InputError
-        If the array is not ``(n, 3)`` or holds NaN/inf.
-    """
-    arr = np.asarray(points, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InputError(f"{name} must be an (n, 3) array of positions in mm, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name} contains NaN or inf; remove or fix those points")
-    return arr
 
 
 _TIE_DECIMALS = 8

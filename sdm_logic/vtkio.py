@@ -38,8 +38,8 @@ from typing import Protocol
 import numpy as np
 import pyvista as pv
 
+from ._checks import check_points, check_shape
 from .errors import InputError, OutputError
-from .graph import check_points
 from .strain import COMPONENTS, Strain
 
 __all__ = [
@@ -131,14 +131,14 @@ def frame_grid(
     grid.point_data["IsControl"] = is_ctrl
     obs = np.full((n, 3), np.nan)
     if observed is not None:
-        obs[ctrl] = _checked(observed, (len(ctrl), 3), "observed")
+        obs[ctrl] = check_shape(observed, (len(ctrl), 3), "observed")
     grid.point_data["ObservedPosition"] = obs
     mag = np.zeros(n)
     if outlier_magnitude is not None:
-        mag[ctrl] = _checked(outlier_magnitude, (len(ctrl),), "outlier_magnitude")
+        mag[ctrl] = check_shape(outlier_magnitude, (len(ctrl),), "outlier_magnitude")
     grid.point_data["OutlierMagnitude"] = mag
     for name, arr in (point_data or {}).items():
-        grid.point_data[name] = _checked(arr, (n,) + np.shape(arr)[1:], name)
+        grid.point_data[name] = check_shape(arr, (n,) + np.shape(arr)[1:], name)
     _tag(grid, time)
     return grid
 
@@ -150,13 +150,6 @@ def _checked_cells(cells: np.ndarray, n: int) -> np.ndarray:
             f"model.cells must be a non-empty (c, 4) array of tetrahedra over {n} points"
         )
     return c
-
-
-def _checked(arr: np.ndarray, shape: tuple[int, ...], name: str) -> np.ndarray:
-    a = np.asarray(arr)
-    if a.shape != shape:
-        raise InputError(f"{name} must have shape {shape}, got {a.shape}")
-    return a
 
 
 def interpolation_weights(

@@ -9,6 +9,7 @@ from scipy.sparse import coo_matrix
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
+from .._checks import check_points, check_positive
 from ..errors import InputError, ParameterError
 from .transforms import CPDResult
 
@@ -31,8 +32,8 @@ class _Problem:
     """Validated inputs and the E-step shared by the three variants."""
 
     def __init__(self, X, Y, w, x_labels, y_labels):
-        X = _check_points(X, "X")
-        Y = _check_points(Y, "Y")
+        X = check_points(X, "X", dim=None)
+        Y = check_points(Y, "Y", dim=None)
         if X.shape[1] != Y.shape[1]:
             raise InputError(
                 f"X and Y must have the same dimension, got {X.shape[1]} and {Y.shape[1]}"
@@ -133,15 +134,6 @@ def _block_sparse(TY, X, sigma2, log_c):
     )
 
 
-def _check_points(arr, name: str) -> np.ndarray:
-    a = np.asarray(arr, dtype=float)
-    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
-        raise InputError(f"{name} must be an (n, D) array of points, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} contains NaN or inf; remove those points")
-    return a
-
-
 def _check_labels(labels, n: int, name: str) -> np.ndarray:
     if labels is None:
         return np.zeros(n, dtype=int)
@@ -154,8 +146,7 @@ def _check_labels(labels, n: int, name: str) -> np.ndarray:
 def _check_iter(max_iter: int, tol: float) -> None:
     if max_iter < 1:
         raise ParameterError(f"max_iter must be >= 1, got {max_iter}")
-    if tol <= 0:
-        raise ParameterError(f"tol must be positive, got {tol}")
+    check_positive(tol, "tol")
 
 
 def _converged(obj: list[float], sigma2: float, tol: float, sigma2_min: float) -> bool:
@@ -175,9 +166,7 @@ def _initial_sigma2(prob: _Problem, sigma2: float | None) -> float:
     """Initial variance in normalised units."""
     if sigma2 is None:
         return prob.initial_sigma2(prob.Y)
-    if sigma2 <= 0:
-        raise ParameterError(f"sigma2 must be positive, got {sigma2}")
-    return float(sigma2) / prob.unit**2
+    return check_positive(sigma2, "sigma2") / prob.unit**2
 
 
 def _em_linear(prob: _Problem, mstep, to_raw, sigma2, max_iter, tol, sigma2_min):

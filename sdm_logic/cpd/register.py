@@ -7,7 +7,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from ..errors import InputError, ParameterError
+from .._checks import check_positive
+from ..errors import InputError
 from ._em import (
     _centred_moments,
     _check_iter,
@@ -211,10 +212,8 @@ def register_nonrigid(
     ----------
     .. [1] Myronenko and Song 2010, Fig. 4 and Sec. 5.
     """
-    if beta <= 0:
-        raise ParameterError(f"beta (kernel width) must be positive, got {beta}")
-    if lam <= 0:
-        raise ParameterError(f"lam (smoothness weight) must be positive, got {lam}")
+    check_positive(beta, "beta (kernel width)")
+    check_positive(lam, "lam (smoothness weight)")
     _check_iter(max_iter, tol)
     prob = _Problem(X, Y, w, x_labels, y_labels)
     Yn, unit = prob.Y, prob.unit

@@ -8,8 +8,9 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import InputError, ObservabilityError, ParameterError
-from ..graph import NeighborGraph, build_graph, check_points
+from .._checks import check_choice, check_nonnegative, check_points, check_positive
+from ..errors import InputError, ObservabilityError
+from ..graph import NeighborGraph, build_graph
 from .iterations import Solution, solve_l1, solve_l1l2, solve_ldm
 from .multifrontal import limited_blas
 from .system import NormalSystem, build_K, normalise
@@ -111,10 +112,8 @@ class SparseDeformableModel:
             raise InputError(
                 f"graph has {graph.n_points} points but points has {len(self.points)}"
             )
-        if not (np.isfinite(ridge) and ridge >= 0):
-            raise ParameterError(f"ridge must be a finite number >= 0, got {ridge}")
         self.graph = graph
-        self.ridge = float(ridge)
+        self.ridge = check_nonnegative(ridge, "ridge")
         self._vh, _, _ = normalise(self.points)
         self.K = build_K(self._vh, graph)
 
@@ -145,7 +144,7 @@ class SparseDeformableModel:
         exception it raises (a cancellation) aborts.
         """
         idx = self._check_control_idx(control_idx)
-        lam = _check_positive(lam, "lam")
+        lam = check_positive(lam, "lam")
         basis = self._check_basis(basis, len(idx))
         _check_observability(self._vh[idx], basis)
         with limited_blas():
@@ -210,8 +209,7 @@ class SparseDeformableModel:
         ----------
         Yu et al., IPMI 2013, Eq. 3-8.
         """
-        if method not in METHODS:
-            raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
+        check_choice(method, METHODS, "method")
         if system is None:
             n_rhs = 1 if np.ndim(targets) == 2 else len(targets)
             dense = None if basis is not None else _dense_pays(method, n_rhs, len(control_idx))
@@ -220,12 +218,13 @@ class SparseDeformableModel:
             raise InputError("system was factorized for another control_idx; pass the same one")
         weight = self._observation_weights(system, valid, targets)
         Y, single = self._observed_displacements(system, system.control_idx, targets, weight)
-        tol = _check_positive(tol, "tol")
+        tol = check_positive(tol, "tol")
         groups = _group_starts(system.obs_point) if group else None
         iters = max_iter or (5000 if method == "l1" else 500)
         g = np.nan
         if method == "l1l2":
-            g = self.default_gamma() if gamma is None else _check_gamma(gamma)
+            g = check_nonnegative(gamma, "gamma", unit="mm", optional=True)
+            g = self.default_gamma() if g is None else g
         with limited_blas():
             if method == "ldm":
                 missing = np.broadcast_to(weight == 0, Y.shape)
@@ -354,18 +353,6 @@ def _dense_pays(method: str, n_rhs: int, m: int) -> bool | None:
 
 def _group_starts(obs_point: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.r_[True, obs_point[1:] != obs_point[:-1]])
-
-
-def _check_positive(value: float, name: str) -> float:
-    if not (np.isscalar(value) and np.isfinite(value) and value > 0):
-        raise ParameterError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
-
-
-def _check_gamma(gamma: float) -> float:
-    if not (np.isscalar(gamma) and np.isfinite(gamma) and gamma >= 0):
-        raise ParameterError(f"gamma must be a finite number >= 0 (mm), got {gamma!r}")
-    return float(gamma)
 
 
 def _check_observability(vh_c: np.ndarray, basis: np.ndarray | None) -> None:

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._checks import check_points
 from ..errors import GeometryError
-from ..graph import check_points
 from .gradient import LPS_ANTERIOR, unit_vector, vector3
 
 __all__ = ["aha_segments"]

@@ -7,8 +7,9 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from .._checks import check_points
 from ..errors import InputError
-from ..graph import NeighborGraph, check_points
+from ..graph import NeighborGraph
 from .aha import aha_segments
 from .gradient import (
     cardiac_frame,

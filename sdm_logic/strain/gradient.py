@@ -10,8 +10,9 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
+from .._checks import check_points
 from ..errors import GraphError, InputError
-from ..graph import NeighborGraph, check_points
+from ..graph import NeighborGraph
 
 __all__ = ["COMPONENTS", "cardiac_frame", "deformation_gradients", "green_lagrange", "to_cardiac"]
 
