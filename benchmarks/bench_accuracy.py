@@ -2,7 +2,7 @@
 
 Automatic tracking -> model -> all three methods -> strain, scored against the
 phantom's analytic truth (``sdm_logic.demo.score``) for each configuration of
-dense tracking step (``tracking={"dense_spacing": mm}``), stiffness ``lam`` and
+dense tracking step (``dense_spacing``, mm), stiffness ``lam`` and
 strain fit order.  Prints one row per configuration and method: mean deformation
 error over frames after ED, median end-systolic error (mm), mid-ventricular
 global peak strain errors (estimate - truth) and seconds (tracking + model +
@@ -25,6 +25,7 @@ from sdm_logic.demo import score, truth_curves
 from sdm_logic.phantom import simulate
 from sdm_logic.pipeline import SDMParameters, compare_methods
 from sdm_logic.strain import compute, curves
+from sdm_logic.tagging import TrackingOptions
 
 
 def _floats(text: str) -> list[float | None]:
@@ -50,9 +51,11 @@ def main() -> None:
                for ds in (_floats(args.dense_sigma) if d is not None else [None])
                for lam in _floats(args.lam)]
     for sigma, dense, dense_sigma, lam in configs:
-        tracking = {"sigma": sigma} | ({} if dense is None else {"dense_spacing": dense}) | (
-            {} if dense_sigma is None else {"dense_sigma": dense_sigma})
-        params = SDMParameters(lam=lam, spacing=args.spacing, tracking=tracking)
+        tracking = TrackingOptions(
+            sigma=sigma, **({} if dense_sigma is None else {"dense_sigma": dense_sigma})
+        )
+        params = SDMParameters(lam=lam, spacing=args.spacing, dense_spacing=dense,
+                               tracking=tracking)
         results = compare_methods(study, params)
         truth = truth_curves(phantom, results["l1l2"])
         for order in (int(o) for o in _floats(args.order)):

@@ -28,7 +28,15 @@ from pathlib import Path
 import numpy as np
 
 from sdm_logic.phantom import PhantomParameters, simulate
-from sdm_logic.tagging import DENSE, INTERSECTION, TAG_LINE, track_plane, track_study, wrap
+from sdm_logic.tagging import (
+    DENSE,
+    INTERSECTION,
+    TAG_LINE,
+    TrackingOptions,
+    track_plane,
+    track_study,
+    wrap,
+)
 
 
 def phase_errors(ph, n, pm, frame):
@@ -276,7 +284,7 @@ def main() -> None:
     for label, opts in (("unmasked filtering", dict(masked=False)),
                         ("one pass per frame", dict(passes=1)),
                         ("no temporal smoothing", dict(smooth_frames=0))):
-        e = tracking_errors(ph, track_study(study, workers=2, **opts))
+        e = tracking_errors(ph, track_study(study, workers=2, options=TrackingOptions(**opts)))
         print(f"ablation, {label}: {summary(e)}")
 
     print("tag-line points: fitted in-plane displacement field vs truth (all ED myocardium)")

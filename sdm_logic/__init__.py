@@ -26,6 +26,7 @@ from .strain import Strain, StrainCurves, aha_segments, deformation_gradients, g
 from .tagging import (
     ControlTracks,
     TagOptions,
+    TrackingOptions,
     detect_lattice,
     estimate_tag_wavevectors,
     phase_maps,
@@ -77,6 +78,7 @@ __all__ = [
     "phase_maps",
     "estimate_tag_wavevectors",
     "TagOptions",
+    "TrackingOptions",
     "detect_lattice",
     "register_rigid",
     "register_affine",

@@ -20,6 +20,8 @@ from .errors import InputError, ParameterError
 __all__ = [
     "check_choice",
     "check_dense_spacing",
+    "check_flag",
+    "check_integer",
     "check_nonnegative",
     "check_number",
     "check_points",
@@ -159,3 +161,17 @@ def check_dense_spacing(value: Any) -> float | str | None:
     if not (real and np.isfinite(value) and value > 0):
         raise ParameterError(f"dense_spacing must be > 0 mm, 'auto' or None, got {value!r}")
     return value
+
+
+def check_integer(value: Any, name: str, *, low: int) -> int:
+    """An integer >= ``low`` (booleans are not), else ParameterError."""
+    if not (isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= low):
+        raise ParameterError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def check_flag(value: Any, name: str) -> bool:
+    """A boolean (Python or numpy), else ParameterError."""
+    if not isinstance(value, bool | np.bool_):
+        raise ParameterError(f"{name} must be True or False, got {value!r}")
+    return bool(value)

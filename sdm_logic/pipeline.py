@@ -17,13 +17,21 @@ from typing import Any, Literal
 import numpy as np
 import pyvista as pv
 
+from ._checks import check_choice, check_dense_spacing, check_nonnegative, check_positive
 from .errors import CancelledError, InputError, ParameterError
 from .imageio import CineStudy
 from .model import MeshlessModel, build_model
 from .quality import QualityReport, assess, gross_error_flags
 from .solver import METHODS, Fit, Method, SparseDeformableModel
 from .strain import Strain, StrainCurves, compute, curves
-from .tagging import ControlTracks, TagOptions, TagSpec, study_lattices, track_study
+from .tagging import (
+    ControlTracks,
+    TagOptions,
+    TagSpec,
+    TrackingOptions,
+    study_lattices,
+    track_study,
+)
 from .vtkio import frame_grid, surface_series
 
 __all__ = [
@@ -87,8 +95,11 @@ class SDMParameters:
         every plane or by plane name (``"LA2"``) or kind (``"SA"``, ``"LA"``);
         None: detected per plane from the ED spectrum
         (:mod:`sdm_logic.tagging.geometry`).
-    tracking : dict
-        Further keyword options of :func:`sdm_logic.tagging.track_plane`.
+    tracking : TrackingOptions
+        How the tags are tracked in every plane
+        (:class:`~sdm_logic.tagging.TrackingOptions`); a dict of its fields is
+        converted (:meth:`~sdm_logic.tagging.TrackingOptions.from_dict`, e.g.
+        the ``tracking`` entry of ``summary.json``).
     """
 
     method: Method = "l1l2"
@@ -100,30 +111,16 @@ class SDMParameters:
     reference_frame: int = 0
     dense_spacing: float | Literal["auto"] | None = "auto"
     tags: TagSpec = None
-    tracking: dict = field(default_factory=dict)
+    tracking: TrackingOptions = field(default_factory=TrackingOptions)
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ParameterError(f"method must be one of {METHODS}, got {self.method!r}")
-        if not (np.isfinite(self.lam) and self.lam > 0):
-            raise ParameterError(f"lam must be > 0, got {self.lam}")
-        if self.gamma is not None and not (np.isfinite(self.gamma) and self.gamma >= 0):
-            raise ParameterError(f"gamma must be >= 0 mm or None, got {self.gamma}")
-        if self.spacing is not None and not self.spacing > 0:
-            raise ParameterError(f"spacing must be > 0 mm or None, got {self.spacing}")
-        if self.dense_spacing not in (None, "auto") and not (
-            isinstance(self.dense_spacing, int | float)
-            and np.isfinite(self.dense_spacing) and self.dense_spacing > 0
-        ):
-            raise ParameterError(
-                f"dense_spacing must be > 0 mm, 'auto' or None, got {self.dense_spacing!r}"
-            )
-        per_plane = {"tag_spacing", "tag_angles", "tag_pattern", "lattice"} & set(self.tracking)
-        if per_plane:
-            raise ParameterError(
-                f"tracking options {sorted(per_plane)} are per plane: give "
-                "tags=TagOptions(spacing=..., angles=...) or a dict of them by plane name"
-            )
+        check_choice(self.method, METHODS, "method")
+        check_positive(self.lam, "lam")
+        check_nonnegative(self.gamma, "gamma", unit="mm", optional=True)
+        check_positive(self.spacing, "spacing", unit="mm", optional=True)
+        check_dense_spacing(self.dense_spacing)
+        if not isinstance(self.tracking, TrackingOptions):
+            object.__setattr__(self, "tracking", TrackingOptions.from_dict(self.tracking))
         if not (self.tags is None or isinstance(self.tags, TagOptions) or (
             isinstance(self.tags, dict) and all(isinstance(v, TagOptions)
                                                 for v in self.tags.values())
@@ -327,8 +324,8 @@ def _prepare(
         return None if progress is None else progress(0.45 * fraction, message)
 
     tracks = track_study(
-        study, lattices=lattices, progress=tracking_progress,
-        **({"dense_spacing": params.dense_spacing} | params.tracking),
+        study, options=params.tracking, lattices=lattices, dense_spacing=params.dense_spacing,
+        progress=tracking_progress,
     )
     timings["tracking"] = time.perf_counter() - t0
     basis, used, notes = control_observations(study, tracks)

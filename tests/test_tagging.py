@@ -16,6 +16,8 @@ from sdm_logic.tagging import (
     INTERSECTION,
     TAG_LINE,
     ControlTracks,
+    TagOptions,
+    TrackingOptions,
     estimate_tag_wavevectors,
     gabor_bank,
     phase_maps,
@@ -211,9 +213,11 @@ def test_dense_tracks_follow_the_known_motion(annulus, annulus_tracks, annulus_d
     ok = tracks.valid[1:, dense]
     assert ok.mean() > 0.9
     assert np.median(err[ok]) < 0.3 and np.percentile(err[ok], 90) < 0.8
-    for bad in (dict(dense_spacing=0.0), dict(dense_spacing=0.2, dense_sigma=0.1)):
-        with pytest.raises(ParameterError, match="dense_s"):
-            track_plane(annulus["images"], annulus["mask"], geo, **bad)
+    with pytest.raises(ParameterError, match="dense_s"):
+        track_plane(annulus["images"], annulus["mask"], geo, dense_spacing=0.0)
+    with pytest.raises(ParameterError, match="dense_s"):
+        track_plane(annulus["images"], annulus["mask"], geo, dense_spacing=0.2,
+                    options=TrackingOptions(dense_sigma=0.1))
 
 
 def _transmural_slope(ed, es, centre):
@@ -326,7 +330,7 @@ def test_bad_input_gets_a_clear_error(annulus, case):
         rng = np.random.default_rng(1)
         images = np.abs(1 + rng.normal(0, 1 / 14, images.shape))
         if case.endswith("given"):
-            kwargs = dict(tag_spacing=0.7, tag_angles=(20.0, 110.0))
+            kwargs = dict(tags=TagOptions(spacing=0.7, angles=(20.0, 110.0)))
     elif case == "empty mask":
         mask = np.zeros_like(mask)
     elif case == "mask grid":
@@ -334,7 +338,7 @@ def test_bad_input_gets_a_clear_error(annulus, case):
     elif case == "spacing too fine":
         images = tagged_annulus(n_frames=2, spacing=2.2)["images"]
     else:
-        kwargs = dict(tag_spacing=0.25, tag_angles=(0.0, 90.0))
+        kwargs = dict(tags=TagOptions(spacing=0.25, angles=(0.0, 90.0)))
     error = GeometryError if case == "mask grid" else TrackingError
     with pytest.raises(error, match="mask|tag"):
         track_plane(images, mask, geo, **kwargs)
@@ -480,7 +484,7 @@ def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     errors = {}
     for handoff in (True, False):
         tracks = track_plane(plane.images, plane.labels == 2, plane.geometry, dense_spacing=0.3,
-                             handoff=handoff)
+                             options=TrackingOptions(handoff=handoff))
         truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
                           for f in range(tracks.n_frames)])[late]
         err = np.hypot(*(tracks.pixels[late] - truth).transpose(2, 0, 1))

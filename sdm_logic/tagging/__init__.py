@@ -7,6 +7,7 @@ planes -> :class:`ControlTracks` for the sparse deformable model.
 from .geometry import TagOptions, TagSpec, parse_tag_options, plane_lattice, study_lattices
 from .harp import PhaseField, find_phase_points, newton_search
 from .lattice import TagLattice, detect_lattice
+from .options import TrackingOptions
 from .phase import PhaseMap, estimate_tag_wavevectors, gabor_bank, phase_maps, wrap
 from .tracking import track_plane, track_study
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
@@ -29,6 +30,7 @@ __all__ = [
     "TagLattice",
     "TagOptions",
     "TagSpec",
+    "TrackingOptions",
     "detect_lattice",
     "parse_tag_options",
     "plane_lattice",

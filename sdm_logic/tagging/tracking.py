@@ -19,23 +19,24 @@ import math
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from .._checks import check_dense_spacing
 from ..errors import CancelledError, GeometryError, InputError, ParameterError, TrackingError
 from ..imageio import CineStudy, PlaneGeometry
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
 from .lattice import TagLattice, noise_sigma, signed_family, signed_targets
+from .options import MAX_MOTION_TAGS, TrackingOptions
 from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
-__all__ = ["ControlTracks", "track_plane", "track_study"]
+__all__ = ["ControlTracks", "TrackingOptions", "track_plane", "track_study"]
 
 _CONVERGED = 0.35  # rad: largest phase residual of a found point
 _NEIGHBORS = 12
@@ -43,8 +44,6 @@ _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
 _HANDOFF_CHECK = 0.9  # look for the signed SPAMM family every frame below this x ED tag SNR
 _HANDOFF_SNR = 6.0  # least tag SNR of the signed family at the hand-off
 _HANDOFF_RATIO = 1.0  # ... and at least the tag family's SNR
-MAX_MOTION_TAGS = 10 / 7
-"""Default ``max_motion`` of :func:`track_plane`, tag spacings (1.0 mm at 0.7 mm mouse tags)."""
 DENSE_STEP_TAGS = 3 / 7
 """``dense_spacing="auto"`` of :func:`track_plane`, tag spacings (0.3 mm at 0.7 mm mouse tags)."""
 
@@ -160,33 +159,17 @@ def _ed_points(field, mask, nominal, tag_lines):
     return np.concatenate(pts), np.concatenate(kind), np.concatenate(direc)
 
 
-@dataclass(frozen=True)
-class _Settings:
-    """Validated options of :func:`track_plane` that the frame loop uses."""
-
-    sigma: float
-    masked: bool
-    mask_erosion: float
-    passes: int
-    smooth_frames: int
-    tag_lines: bool
-    dense_spacing: float | str | None
-    dense_sigma: float
-    max_motion: float | None
-    min_tag_snr: float
-    banks: dict
-    handoff: bool = True
-
-
 class _PlaneTracker:
     """Per-plane tracking state: ED setup, then :meth:`step` per frame, then :meth:`tracks`.
 
     All positions are crop pixel coordinates ``(i, j)``.
     """
 
-    def __init__(self, imgs, m, geometry, lattice: TagLattice, opt: _Settings, name: str):
+    def __init__(self, imgs, m, geometry, lattice: TagLattice, opt: TrackingOptions,
+                 dense_spacing: float | str | None, name: str):
         k = lattice.wavevectors
         self.k, self.opt, self.name, self.geometry, self.m = k, opt, name, geometry, m
+        self.dense_spacing = dense_spacing
         self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
         self.motion_px = MAX_MOTION_TAGS * self.spacing if opt.max_motion is None \
             else opt.max_motion / float(geometry.spacing.min())
@@ -206,7 +189,7 @@ class _PlaneTracker:
         """The Gabor bank of tag sets ``k`` (D, 2) on the crop."""
         opt = self.opt
         spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
-        banks = [gabor_bank(kd, **opt.banks) for kd in k]
+        banks = [gabor_bank(kd, **opt.bank) for kd in k]
         # the certainty keeps motion_px + 2 pixels from the crop edges: no wrap-around padding
         exact = opt.masked and 2 * (self.motion_px + 2) >= 3 * opt.sigma * spacing
         return GaborFilter(self.cm.shape, banks, opt.sigma * spacing, pad=0 if exact else None)
@@ -222,7 +205,7 @@ class _PlaneTracker:
             what = "tag intersection" if len(k) == 2 else "tag line"
             raise TrackingError(f"{self.name}: no {what} inside the ED myocardium mask")
         self.ctrl, self.n_tag = ctrl, len(ctrl)
-        step = _dense_step_px(opt.dense_spacing, self.spacing, self.geometry)
+        step = _dense_step_px(self.dense_spacing, self.spacing, self.geometry)
         sel = dense_grid(dense, ctrl, self.lo, step) if step is not None else np.zeros(0, int)
         self.sel = sel
         self.kind = np.concatenate([kind, np.full(len(sel), DENSE)])
@@ -362,25 +345,10 @@ def track_plane(
     mask: np.ndarray,
     geometry: PlaneGeometry,
     *,
+    options: TrackingOptions | None = None,
+    tags: TagOptions | None = None,
     lattice: TagLattice | None = None,
-    tag_spacing: float | tuple[float, ...] | None = None,
-    tag_angles: tuple[float, ...] | None = None,
-    tag_pattern: str = "auto",
-    sigma: float = 0.5,
-    n_orientations: int = 3,
-    orientation_range: float = 20.0,
-    n_spacings: int = 3,
-    spacing_range: tuple[float, float] = (0.8, 1.35),
-    masked: bool = True,
-    mask_erosion: float = 1.0,
-    passes: int = 2,
-    smooth_frames: int = 1,
-    tag_lines: bool = True,
     dense_spacing: float | Literal["auto"] | None = None,
-    dense_sigma: float = 0.5,
-    max_motion: float | None = None,
-    min_tag_snr: float = 4.0,
-    handoff: bool = True,
     plane_index: int = 0,
     name: str = "plane",
     progress: Callable[[int, int], object] | None = None,
@@ -396,36 +364,15 @@ def track_plane(
         ED myocardium.
     geometry : PlaneGeometry
         The plane's position, mm LPS.
+    options : TrackingOptions, optional
+        How the tags are tracked (Gabor bank, mask, passes, smoothing, contrast
+        floor, hand-off); None = ``TrackingOptions()``.
+    tags : TagOptions, optional
+        What is known of this plane's tags (spacing mm, angles deg, pattern);
+        the rest is detected from the ED spectrum.  Not used with ``lattice``.
     lattice : TagLattice, optional
-        The plane's tag sets (e.g. from
-        :func:`~sdm_logic.tagging.geometry.plane_lattice`); when None they come
-        from ``tag_spacing``, ``tag_angles``, ``tag_pattern`` and the ED spectrum.
-    tag_spacing : float or tuple of float, optional
-        Tag spacing, mm (one value, or one per set); detected when None.
-    tag_angles : tuple of float, optional
-        Tag normal angles, degrees from the image ``i`` axis toward ``j`` (two
-        for a grid, one for stripes); detected when None.
-    tag_pattern : {"auto", "grid", "stripe"}
-        Expected tag pattern.
-    sigma : float
-        Gabor envelope standard deviation, nominal tag spacings.
-    n_orientations, orientation_range, n_spacings, spacing_range
-        Gabor bank layout (see :func:`~sdm_logic.tagging.gabor_bank`).
-    masked : bool
-        Restrict filters and fits to the tracked myocardium; False uses the
-        whole image.
-    mask_erosion : float
-        The filters see the tracked myocardium eroded by this many pixels
-        (partial-volume boundary pixels and a lagging mask let blood and lung in).
-    passes : int
-        Filtering passes per frame; each later pass uses the mask of the
-        positions just tracked instead of the temporal prediction.
-    smooth_frames : int
-        Half-width of the binomial temporal filter applied to the control
-        trajectories (frames with a converged phase match only); 0 disables.
-    tag_lines : bool
-        Grids: add tag-line points midway between intersections (one observed
-        direction).  Stripes always give tag-line points.
+        The plane's tag sets, already found (e.g. by
+        :func:`~sdm_logic.tagging.geometry.plane_lattice`).
     dense_spacing : float or "auto", optional
         Also return the dense pixel tracks of the ED myocardial pixels on a grid
         of this step, mm (rounded to whole pixels, at least 1; ``"auto"``:
@@ -433,23 +380,6 @@ def track_plane(
         of both in-plane directions (one, the tag normal, for stripes;
         ``kind == DENSE``); grid pixels closer than half a step to a tag point
         are left out.  None: tag points only.
-    dense_sigma : float
-        Window (Gaussian standard deviation, nominal tag spacings) of the local
-        tag-model fits that place the dense tracks of a grid (see Notes).
-    max_motion : float, optional
-        Largest plausible distance of myocardium from its ED mask, mm: the
-        analysed region is the ED mask dilated by it (plus 2 pixels) and points
-        beyond it are flagged invalid.  None: :data:`MAX_MOTION_TAGS` = 10/7 of
-        the plane's mean tag spacing (tags are laid about as far apart as the
-        wall is thick, so this follows the size of the heart).
-    min_tag_snr : float
-        Points whose tag amplitude is below this many times the amplitude of
-        pure image noise (noise estimated per frame) have lost tag contrast and
-        are invalid.
-    handoff : bool
-        Hand off to the signed SPAMM family when magnitude tags fade (Notes);
-        False tracks the tag family throughout (e.g. CSPAMM, which has no
-        offset).
     plane_index : int
         Value stored in :attr:`ControlTracks.plane`.
     name : str
@@ -472,6 +402,8 @@ def track_plane(
     ------
     GeometryError
         Mask not on the image grid.
+    ParameterError
+        ``options`` not a TrackingOptions, ``dense_spacing`` not mm > 0, "auto" or None.
     TrackingError
         Empty mask, untagged images, tag spacing below 3 pixels, tags not the
         pattern given.
@@ -508,15 +440,13 @@ def track_plane(
     Osman et al., IEEE TMI 19(3), 2000 (HARP phase invariance).
     """
     imgs, m = _validate(images, mask, name)
-    opt = _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, dense_spacing,
-                    dense_sigma, max_motion, min_tag_snr,
-                    dict(n_orientations=n_orientations, orientation_range=orientation_range,
-                         n_spacings=n_spacings, spacing_range=spacing_range), name, handoff)
+    opt = _options(options)
+    dense_spacing = check_dense_spacing(dense_spacing)
     if lattice is None:
-        options = TagOptions(tag_spacing, None if tag_angles is None else tuple(tag_angles),
-                             tag_pattern)
-        lattice = plane_lattice(imgs[0], m, geometry, options, name=name)
-    tracker = _PlaneTracker(imgs, m, geometry, lattice, opt, name)
+        if not isinstance(tags, TagOptions | None):
+            raise ParameterError(f"{name}: tags must be a TagOptions, got {type(tags).__name__}")
+        lattice = plane_lattice(imgs[0], m, geometry, tags or TagOptions(), name=name)
+    tracker = _PlaneTracker(imgs, m, geometry, lattice, opt, dense_spacing, name)
     n_frames = imgs.shape[0]
     for t in range(1, n_frames):
         tracker.step(t)
@@ -526,22 +456,16 @@ def track_plane(
     return (tracks, tracker.phase()) if return_phase else tracks
 
 
-def _settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines, dense_spacing,
-              dense_sigma, max_motion, min_tag_snr, banks, name, handoff=True) -> _Settings:
-    bad_motion = max_motion is not None and not max_motion > 0
-    if not 0.1 <= sigma <= 2.0 or bad_motion or min_tag_snr < 0 or passes < 1:
+def _options(options: TrackingOptions | None) -> TrackingOptions:
+    """``options``, or the defaults; anything else is refused."""
+    if options is None:
+        return TrackingOptions()
+    if not isinstance(options, TrackingOptions):
         raise ParameterError(
-            f"{name}: tracking needs 0.1 <= sigma <= 2, max_motion > 0 mm or None, "
-            "min_tag_snr >= 0, passes >= 1"
+            f"options must be a TrackingOptions (TrackingOptions.from_dict for a dict), "
+            f"got {type(options).__name__}"
         )
-    if dense_spacing not in (None, "auto") and not (
-        isinstance(dense_spacing, int | float) and np.isfinite(dense_spacing) and dense_spacing > 0
-    ):
-        raise ParameterError(f"dense_spacing must be > 0 mm, 'auto' or None, got {dense_spacing!r}")
-    if not 0.2 <= dense_sigma <= 2.0:
-        raise ParameterError(f"{name}: tracking needs 0.2 <= dense_sigma <= 2, got {dense_sigma}")
-    return _Settings(sigma, masked, mask_erosion, passes, smooth_frames, tag_lines,
-                     dense_spacing, dense_sigma, max_motion, min_tag_snr, banks, bool(handoff))
+    return options
 
 
 def _dense_step_px(dense_spacing, tag_px: float, geometry: PlaneGeometry) -> float | None:
@@ -641,11 +565,12 @@ def _uncrop(maps: list[PhaseMap], shape, crop) -> PhaseMap:
 def track_study(
     study: CineStudy,
     *,
+    options: TrackingOptions | None = None,
     tags: TagSpec = None,
     lattices: dict[str, TagLattice] | None = None,
+    dense_spacing: float | Literal["auto"] | None = None,
     workers: int = 2,
     progress: Callable[[float, str], object] | None = None,
-    **options,
 ) -> ControlTracks:
     """Track the control points of every labelled plane of a study.
 
@@ -654,6 +579,8 @@ def track_study(
     study : CineStudy
         Planes with ED label maps; the myocardium is ``study.myocardium_label``.
         Planes whose label map holds no myocardium contribute no points.
+    options : TrackingOptions, optional
+        How the tags of every plane are tracked; None = ``TrackingOptions()``.
     tags : TagOptions or mapping, optional
         What is known of the tags, for all planes or per plane name or kind
         (:data:`~sdm_logic.tagging.geometry.TagSpec`); the rest is detected.
@@ -661,14 +588,14 @@ def track_study(
         Tag lattices by plane name, already found (e.g. by
         :func:`~sdm_logic.tagging.geometry.study_lattices`); ``tags`` is then
         not used and planes without one are not tracked.
+    dense_spacing : float or "auto", optional
+        Grid step of the dense pixel tracks, mm (:func:`track_plane`); None: tag
+        points only.
     workers : int
         Planes tracked in parallel threads.
     progress : callable, optional
         ``progress(fraction, message)`` after every tracked frame of every
         plane; returning False cancels (:class:`~sdm_logic.errors.CancelledError`).
-    **options
-        Keyword options of :func:`track_plane`.
-
     Returns
     -------
     ControlTracks
@@ -676,9 +603,7 @@ def track_study(
         (:func:`~sdm_logic.tagging.geometry.small_plane`: an apical cap) without
         a tag point in its myocardium contributes none.
     """
-    for key in ("return_phase", "lattice", "tag_spacing", "tag_angles", "tag_pattern"):
-        if key in options:
-            raise ParameterError(f"track_study: {key} is per plane: use tags= (TagOptions)")
+    options, dense_spacing = _options(options), check_dense_spacing(dense_spacing)
     jobs = []
     for n, p in enumerate(study.planes):
         if p.labels is None:
@@ -715,8 +640,9 @@ def track_study(
         n, p, mask = job
         lattice = lattices[p.name]
         try:
-            return track_plane(p.images, mask, p.geometry, lattice=lattice, plane_index=n,
-                               name=p.name, progress=report(p.name), **options)
+            return track_plane(p.images, mask, p.geometry, options=options, lattice=lattice,
+                               dense_spacing=dense_spacing, plane_index=n, name=p.name,
+                               progress=report(p.name))
         except TrackingError:
             if small_plane(mask, float(lattice.spacing_px().mean())):
                 return None  # an apical cap without a tag point: nothing to track
