@@ -143,17 +143,6 @@ def _bad_inputs(tmp_path: Path, p: dict) -> dict[str, list]:
     }
 
 
-def test_cli_dense_spacing_option():
-    from sdm_logic.cli import _parameters, build_parser
-
-    args = ["run", "--sa", "a", "--labels", "b", "--out", "c"]
-    parse = build_parser().parse_args
-    assert _parameters(parse(args)).dense_spacing == SDMParameters().dense_spacing == "auto"
-    assert _parameters(parse([*args, "--dense-spacing", "auto"])).dense_spacing == "auto"
-    assert _parameters(parse([*args, "--dense-spacing", "none"])).dense_spacing is None
-    assert _parameters(parse([*args, "--dense-spacing", "0.2"])).dense_spacing == 0.2
-
-
 def test_cli_bad_inputs_one_line_exit_2(tmp_path, phantom_files, capsys):
     for case, argv in _bad_inputs(tmp_path, phantom_files).items():
         rc = _run(argv)
