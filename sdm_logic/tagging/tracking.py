@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from .._checks import check_dense_spacing
 from ..errors import CancelledError, GeometryError, InputError, ParameterError, TrackingError
-from ..imageio import CineStudy, PlaneGeometry
+from ..imageio import CinePlane, CineStudy, PlaneGeometry
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
 from .lattice import TagLattice, noise_sigma, signed_family, signed_targets
@@ -196,6 +196,7 @@ class _PlaneTracker:
 
     # ------------------------------------------------------------------ ED
     def _setup_ed(self) -> None:
+        """ED tag points, dense grid, targets, neighbours, refiner and frame-0 state."""
         opt, dense, cm, k = self.opt, self.dense, self.cm, self.k
         ed_cert = _certainty(dense, cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
         field = PhaseField(self.filt(self.frames[0], ed_cert))
@@ -215,6 +216,18 @@ class _PlaneTracker:
         self.grad = np.concatenate([grad_c, field.sample(dense[sel])[1]])
         self.amp_ref = np.median(amp_c, axis=0)
         amp_c = np.concatenate([amp_c, field.sample(dense[sel])[2]])
+        self._neighbors()
+        # local tag-model fits (of every control point: the Gabor phase of the tag points is
+        # biased at the wall boundary too) need a grid and >= 3 grid points
+        self.refiner = DenseRefiner(opt.dense_sigma * self.spacing, k, self.frames[0],
+                                    cm.astype(float), np.concatenate([ctrl, dense[sel]]),
+                                    tol=_CONVERGED) \
+            if len(sel) >= 3 and len(k) == 2 else None
+        self._start(field, ed_cert, amp_c)
+
+    def _neighbors(self) -> None:
+        """Nearest ED myocardial pixels of every dense pixel, tag point and dense track."""
+        dense, ctrl, sel = self.dense, self.ctrl, self.sel
         n_nbr = max(1, min(_NEIGHBORS, len(dense) - 1))
         tree = cKDTree(dense)
         self.nbr_d = tree.query(dense, k=n_nbr + 1)[1][:, 1:] if len(dense) > 1 \
@@ -223,12 +236,10 @@ class _PlaneTracker:
         self.nbr_s = np.concatenate(
             [self.nbr_c, tree.query(dense[sel], k=n_nbr)[1].reshape(len(sel), n_nbr)]
         )
-        # local tag-model fits (of every control point: the Gabor phase of the tag points is
-        # biased at the wall boundary too) need a grid and >= 3 grid points
-        self.refiner = DenseRefiner(opt.dense_sigma * self.spacing, k, self.frames[0],
-                                    cm.astype(float), np.concatenate([ctrl, dense[sel]]),
-                                    tol=_CONVERGED) \
-            if len(sel) >= 3 and len(k) == 2 else None
+
+    def _start(self, field: PhaseField, ed_cert: np.ndarray | None, amp_c: np.ndarray) -> None:
+        """Trajectory arrays with frame 0 filled; refuses an ED plane without tag contrast."""
+        opt, dense, sel, ctrl = self.opt, self.dense, self.sel, self.ctrl
         n_frames, n_ctrl = self.frames.shape[0], self.n_tag + len(sel)
         self.xd = np.empty((n_frames, len(dense), 2))
         self.xc = np.empty((n_frames, n_ctrl, 2))
@@ -562,6 +573,23 @@ def _uncrop(maps: list[PhaseMap], shape, crop) -> PhaseMap:
     return PhaseMap(phase, amp, kv)
 
 
+def _plane_jobs(study: CineStudy) -> list[tuple[int, CinePlane, np.ndarray]]:
+    """``(plane index, plane, ED myocardium mask)`` of every plane with myocardium."""
+    jobs = []
+    for n, p in enumerate(study.planes):
+        if p.labels is None:
+            raise TrackingError(f"plane {p.name}: no ED label map; read_labels() first")
+        mask = p.labels == study.myocardium_label
+        if mask.any():
+            jobs.append((n, p, mask))
+    if not jobs:
+        raise TrackingError(
+            f"study {study.name}: no plane has myocardium (label {study.myocardium_label}) "
+            "in its ED label map; check myocardium_label"
+        )
+    return jobs
+
+
 def track_study(
     study: CineStudy,
     *,
@@ -596,6 +624,7 @@ def track_study(
     progress : callable, optional
         ``progress(fraction, message)`` after every tracked frame of every
         plane; returning False cancels (:class:`~sdm_logic.errors.CancelledError`).
+
     Returns
     -------
     ControlTracks
@@ -604,18 +633,7 @@ def track_study(
         a tag point in its myocardium contributes none.
     """
     options, dense_spacing = _options(options), check_dense_spacing(dense_spacing)
-    jobs = []
-    for n, p in enumerate(study.planes):
-        if p.labels is None:
-            raise TrackingError(f"plane {p.name}: no ED label map; read_labels() first")
-        mask = p.labels == study.myocardium_label
-        if mask.any():
-            jobs.append((n, p, mask))
-    if not jobs:
-        raise TrackingError(
-            f"study {study.name}: no plane has myocardium (label {study.myocardium_label}) "
-            "in its ED label map; check myocardium_label"
-        )
+    jobs = _plane_jobs(study)
     if lattices is None:
         lattices = study_lattices(study, tags)
     jobs = [job for job in jobs if job[1].name in lattices]
