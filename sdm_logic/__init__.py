@@ -2,8 +2,11 @@
 
 Implements Yu, Zhang, Huang, Metaxas and Axel, *Sparse Deformable Models with
 Application to Cardiac Motion Analysis*, IPMI 2013.  The public API is
-re-exported here.
+re-exported here.  ``import sdm_logic`` loads no VTK: the names that write VTK
+(``frame_grid``, ``write_series``) import :mod:`sdm_logic.vtkio` on first use.
 """
+
+from importlib import import_module
 
 from .cpd import register_affine, register_nonrigid, register_rigid
 from .errors import (
@@ -17,6 +20,7 @@ from .errors import (
     SDMError,
     TrackingError,
 )
+from .folders import atomic_output_dir
 from .imageio import CinePlane, CineStudy, PlaneGeometry, load_study, read_labels, read_stack
 from .model import Contours, LVTemplate, MeshlessModel, build_model, extract_contours
 from .phantom import LVMotion, Phantom, PhantomParameters, simulate, write_phantom
@@ -32,7 +36,8 @@ from .tagging import (
     track_plane,
     track_study,
 )
-from .vtkio import atomic_output_dir, frame_grid, write_series
+
+_LAZY = {"frame_grid": "vtkio", "write_series": "vtkio"}  # name -> module importing pyvista
 
 __version__ = "0.1.0"
 
@@ -87,3 +92,16 @@ __all__ = [
     "extract_contours",
     "LVTemplate",
 ]
+
+
+def __getattr__(name: str):
+    """The VTK-writing names of :data:`_LAZY`, imported when first used (PEP 562)."""
+    if name in _LAZY:
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})

@@ -3,7 +3,8 @@
 Every arrow of the data flow in ``ARCHITECTURE.md`` is one call here; the
 parameters travel in one :class:`SDMParameters`.  The sparse deformable model
 is factorized once per study and serves every frame (and every method, in
-:func:`compare_methods`).
+:func:`compare_methods`).  This module only computes: the VTK datasets and
+files of a result are built by :mod:`sdm_logic.results`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
-import pyvista as pv
 
 from .errors import CancelledError, InputError, ParameterError
 from .imageio import CineStudy
@@ -24,7 +24,6 @@ from .quality import QualityReport, assess, gross_error_flags
 from .solver import METHODS, Fit, Method, SparseDeformableModel
 from .strain import Strain, StrainCurves, compute, curves
 from .tagging import ControlTracks, TagOptions, TagSpec, study_lattices, track_study
-from .vtkio import frame_grid, surface_series
 
 __all__ = [
     "SDMParameters",
@@ -215,33 +214,6 @@ class AnalysisResult:
             converged=fit.converged,
             iterations=fit.n_iter,
             plane_names=[p.name or f"plane {n}" for n, p in enumerate(self.study.planes)],
-        )
-
-    def frame_grids(self) -> list[pv.UnstructuredGrid]:
-        """One volumetric grid per frame with the strain point data (``vtkio.frame_grid``)."""
-        obs = self.tracks.positions[:, self.used]
-        valid = self.tracks.valid[:, self.used]
-        mags = self.outlier_magnitude()
-        return [
-            frame_grid(
-                self.model,
-                self.positions[f],
-                self.strain,
-                f,
-                observed=np.where(valid[f][:, None], obs[f], np.nan),
-                outlier_magnitude=mags[f],
-                time=float(self.frame_times[f]),
-            )
-            for f in range(self.study.n_frames)
-        ]
-
-    def surfaces(self) -> tuple[list[pv.PolyData], list[pv.PolyData]]:
-        """Endo- and epicardial surfaces per frame with interpolated strain."""
-        return tuple(
-            surface_series(
-                surf, self.model, self.positions, self.strain, frame_times=self.frame_times
-            )
-            for surf in (self.model.endo, self.model.epi)
         )
 
 

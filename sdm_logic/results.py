@@ -7,6 +7,11 @@ Layout of the folder (``sdm run`` and each study of ``sdm demo``)::
     strain_curves.csv                        frame, time_s, segment, component, value
     summary.json                             parameters, peaks, timing, gross errors, quality
     strain_curves.png, bullseye.png, render_es.png
+
+:func:`frame_grids` and :func:`surfaces` build the VTK datasets of an
+:class:`~sdm_logic.pipeline.AnalysisResult` (the pipeline itself imports no
+VTK); :func:`viewable` gives a viewer such as the 3D Slicer module the same
+object :func:`sdm_logic.loaded.load_result` reads back from a written folder.
 """
 
 from __future__ import annotations
@@ -17,7 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyvista as pv
 
+from .folders import atomic_output_dir
+from .loaded import LoadedResult
 from .pipeline import AnalysisResult
 from .report import (
     end_systolic_frame,
@@ -29,9 +37,76 @@ from .report import (
     write_summary,
 )
 from .strain import StrainCurves
-from .vtkio import atomic_output_dir, write_series
+from .vtkio import frame_grid, surface_series, write_series
 
-__all__ = ["summary_of", "write_result", "write_result_into"]
+__all__ = [
+    "frame_grids", "surfaces", "summary_of", "viewable", "write_result", "write_result_into",
+]
+
+
+def frame_grids(result: AnalysisResult) -> list[pv.UnstructuredGrid]:
+    """One volumetric grid per frame with the strain point data.
+
+    Parameters
+    ----------
+    result : AnalysisResult
+
+    Returns
+    -------
+    list of pyvista.UnstructuredGrid, length F
+        :func:`~sdm_logic.vtkio.frame_grid` of every frame (LPS, mm): the
+        model's tetrahedra at the fitted positions, with the strain, the
+        observed control positions (NaN where not observed) and the outlier
+        magnitudes the solver saw.
+    """
+    obs = result.tracks.positions[:, result.used]
+    valid = result.tracks.valid[:, result.used]
+    mags = result.outlier_magnitude()
+    return [
+        frame_grid(
+            result.model,
+            result.positions[f],
+            result.strain,
+            f,
+            observed=np.where(valid[f][:, None], obs[f], np.nan),
+            outlier_magnitude=mags[f],
+            time=float(result.frame_times[f]),
+        )
+        for f in range(result.study.n_frames)
+    ]
+
+
+def surfaces(result: AnalysisResult) -> tuple[list[pv.PolyData], list[pv.PolyData]]:
+    """Endo- and epicardial surfaces per frame with interpolated strain.
+
+    Returns
+    -------
+    endo, epi : list of pyvista.PolyData, length F
+        :func:`~sdm_logic.vtkio.surface_series` of ``result.model.endo`` and
+        ``result.model.epi`` (LPS, mm).
+    """
+    return tuple(
+        surface_series(
+            surf, result.model, result.positions, result.strain, frame_times=result.frame_times
+        )
+        for surf in (result.model.endo, result.model.epi)
+    )
+
+
+def viewable(result: AnalysisResult) -> LoadedResult:
+    """The meshes, surfaces, curves and summary of ``result``, as a viewer takes them.
+
+    Returns
+    -------
+    LoadedResult
+        What :func:`~sdm_logic.loaded.load_result` reads from the folder
+        :func:`write_result` writes for ``result``, without the round trip.
+    """
+    endo, epi = surfaces(result)
+    return LoadedResult(
+        name=result.study.name, frame_times=result.frame_times, grids=frame_grids(result),
+        endo=endo, epi=epi, curves=result.curves, summary=summary_of(result),
+    )
 
 
 def summary_of(result: AnalysisResult) -> dict[str, Any]:
@@ -84,8 +159,8 @@ def write_result_into(
         Added to ``summary.json``.
     """
     out = Path(folder)
-    grids = result.frame_grids()
-    endo, epi = result.surfaces()
+    grids = frame_grids(result)
+    endo, epi = surfaces(result)
     for sub, datasets in (("mesh", grids), ("endo", endo), ("epi", epi)):
         (out / sub).mkdir()
         name = "frame" if sub == "mesh" else sub

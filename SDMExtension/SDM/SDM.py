@@ -560,6 +560,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         import SDMLib
 
         from sdm_logic.pipeline import analyze
+        from sdm_logic.results import viewable
 
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -580,7 +581,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         self.lastSummary = self._summary(result)
         first = cineSequence[0] if isinstance(cineSequence, (list, tuple)) else cineSequence
         outputs = SDMLib.add_result(
-            slicer.mrmlScene, result, first, name=name or f"SDM {first.GetName()}",
+            slicer.mrmlScene, viewable(result), first, name=name or f"SDM {first.GetName()}",
             component=component, sequences_logic=slicer.modules.sequences.logic(),
             replace=replace,
         )

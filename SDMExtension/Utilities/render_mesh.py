@@ -28,14 +28,14 @@ from SDMLib.coords import mesh_lps_to_ras  # noqa: E402
 def _phantom_result():
     from sdm_logic.phantom import PhantomParameters, simulate
     from sdm_logic.pipeline import SDMParameters, analyze
+    from sdm_logic.results import viewable
 
     phantom = simulate(PhantomParameters(), seed=0)
-    return analyze(phantom.study, params=SDMParameters()), "phantom"
+    return viewable(analyze(phantom.study, params=SDMParameters())), "phantom"
 
 
 def _synthetic_result():
-    sys.path.insert(0, str(HERE.parents[1] / "tests"))
-    from slicer_synthetic import SyntheticResult
+    from synthetic_lv import SyntheticResult  # next to this script
 
     return SyntheticResult(n_frames=9), "synthetic LV"
 

@@ -36,6 +36,7 @@ def build_scene(component: str = "Ecc"):
 
     from sdm_logic.phantom import PhantomParameters, simulate
     from sdm_logic.pipeline import SDMParameters, analyze
+    from sdm_logic.results import viewable
 
     scene = slicer.vtkMRMLScene()
     logic = slicer.vtkSlicerSequencesLogic()
@@ -46,7 +47,7 @@ def build_scene(component: str = "Ecc"):
     study = SDMLib.study_from_nodes(scene, nodes.cine, nodes.labels, long_axis=nodes.long_axis,
                                     rv_insertion=nodes.rv_insertion)
     result = analyze(study, params=SDMParameters())
-    out = SDMLib.add_result(scene, result, nodes.cine, name=f"SDM {nodes.cine.GetName()}",
+    out = SDMLib.add_result(scene, viewable(result), nodes.cine, name=f"SDM {nodes.cine.GetName()}",
                             component=component, sequences_logic=logic)
     return scene, out, nodes.cine, logic
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyvista as pv
 
 from ..errors import GeometryError, InputError, ParameterError
 from ..graph import NeighborGraph, build_graph
@@ -15,6 +15,9 @@ from .cloud import insert_controls, lattice_points, tetrahedra
 from .contours import Contours, extract_contours
 from .fit import fit_surfaces
 from .template import LVTemplate
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 __all__ = ["MeshlessModel", "build_model"]
 

@@ -14,13 +14,16 @@ the data.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyvista as pv
 from scipy.spatial import Delaunay, cKDTree
 
 from ..errors import GeometryError, InputError, ParameterError
 from .fit import SurfaceFit, cardiac_frame_basis
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 __all__ = ["wall_depth", "lattice_points", "insert_controls", "tetrahedra"]
 

@@ -29,15 +29,18 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyvista as pv
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from ..cpd import CPDResult, register_affine, register_nonrigid, register_rigid
 from .contours import Contours
 from .template import LVTemplate
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 __all__ = ["SurfaceFit", "fit_surfaces", "cardiac_frame_basis"]
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pyvista as pv
 
 from .build import MeshlessModel
 
@@ -34,6 +33,8 @@ def render_model(
     -------
     Path
     """
+    import pyvista as pv
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     plotter = pv.Plotter(off_screen=True, shape=(1, 2), window_size=window_size)

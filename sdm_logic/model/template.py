@@ -24,11 +24,14 @@ endocardium).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyvista as pv
 
 from ..errors import ParameterError
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 __all__ = ["LVTemplate"]
 
@@ -87,6 +90,8 @@ class LVTemplate:
         -------
         endo, epi : pyvista.PolyData
         """
+        import pyvista as pv
+
         if not 1 <= subdivisions <= 7:
             raise ParameterError(f"subdivisions must be in [1, 7], got {subdivisions}")
         top = self.base + (self.extension if extended else 0.0)

@@ -37,12 +37,15 @@ rounding).  The map is defined on the myocardium and outside it
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyvista as pv
 
 from ..errors import InputError, ParameterError
 from .parameters import PhantomParameters, _unit
+
+if TYPE_CHECKING:
+    import pyvista as pv
 
 __all__ = ["LVMotion", "activation_curve"]
 
@@ -350,6 +353,8 @@ class LVMotion:
         return (u < self.u_endo) & (q[..., 2] <= self.z_base)
 
     def _surface(self, u: float, n_theta: int = 72, n_mu: int = 40) -> pv.PolyData:
+        import pyvista as pv
+
         cmb = -self.z_base / (self.d * u)
         mus = np.linspace(0, np.arccos(cmb), n_mu + 1)[1:]
         th = np.linspace(0, 2 * np.pi, n_theta, endpoint=False)

@@ -1,7 +1,8 @@
 """One-call glue: scene nodes -> ``CineStudy``, and an analysis result -> scene nodes.
 
 Both functions take plain objects (MRML nodes, an analysis result with
-``frame_grids()``, ``surfaces()`` and ``curves``) and never import ``slicer``, so
+``frame_grids()``, ``surfaces()`` and ``curves`` such as
+:func:`sdm_logic.results.viewable` gives) and never import ``slicer``, so
 they run against the MRML classes of the ``slicer-core`` wheel as well as inside
 the Slicer application.
 """
@@ -256,8 +257,10 @@ def add_result(
     Parameters
     ----------
     scene : vtkMRMLScene
-    result : sdm_logic.pipeline.AnalysisResult
-        Used through ``frame_grids()`` (per-frame ``vtkUnstructuredGrid``, LPS),
+    result : sdm_logic.loaded.LoadedResult
+        From :func:`sdm_logic.results.viewable` (an analysis just run) or
+        :func:`sdm_logic.loaded.load_result` (an output folder).  Used
+        through ``frame_grids()`` (per-frame ``vtkUnstructuredGrid``, LPS),
         ``surfaces()`` (per-frame endocardial and epicardial ``vtkPolyData``
         lists, LPS) and ``curves`` (``StrainCurves``, see :func:`charts.curve_rows`).
     cine : vtkMRMLSequenceNode or None
