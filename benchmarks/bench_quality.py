@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sdm_logic.demo import score, truth_curves, variant_parameters
-from sdm_logic.phantom import PhantomParameters, simulate
+from sdm_logic.demo import score, truth_curves
+from sdm_logic.phantom import PhantomParameters, simulate, variant_parameters
 from sdm_logic.pipeline import compare_methods
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))

@@ -26,7 +26,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from ..errors import InputError, ParameterError
-from ..phantom import PhantomParameters, simulate, write_phantom
+from ..phantom import PhantomParameters, simulate, variant_parameters, write_phantom
 from ..phantom.output import prepare_output_dir
 
 __all__ = [
@@ -194,8 +194,6 @@ def cohort_groups(n: int, infarct_fraction: float) -> list[str]:
 
 def _study_parameters(base: PhantomParameters, k: int, seed: int, infarct: bool):
     """``base`` with the physiological deviations of demo variant ``k`` and the infarct switch."""
-    from ..demo import variant_parameters
-
     variant, default = variant_parameters(k, seed=seed), PhantomParameters()
     deviations = {
         f.name: getattr(variant, f.name)
@@ -217,7 +215,7 @@ def write_cohort(
     """Simulate a phantom cohort and write it with its ``cohort.csv``.
 
     Study ``k`` (id ``study_000`` ...) is the phantom ``base`` with the
-    physiological spread of demo variant ``k`` (:func:`sdm_logic.demo.variant_parameters`:
+    physiological spread of demo variant ``k`` (:func:`sdm_logic.phantom.variant_parameters`:
     shortening, twist, SNR, tag angle, long-axis tilt; study 0 is ``base``
     itself), noise seed ``seed + k``, and an infarct in the groups of
     :func:`cohort_groups`.

@@ -46,6 +46,8 @@ API
 ``write_phantom(ph, out_dir)`` writes ``sa.nii.gz``, ``la1.nii.gz`` ...
 (one per LA plane), the matching ``*_labels.nii.gz``, ``ground_truth.npz`` and
 ``phantom.json``; ``preview_figure(ph, png)`` draws the README figure.
+``variant_parameters(k, seed=0, base=None)`` are the parameters of variant
+``k`` of the physiological spread (``sdm demo``'s Table 1, ``--cohort``).
 
 Guarantees (tested): ``inverse(forward(X))`` equals ``X`` to 1e-9 mm;
 ``det F = 1 - s(t) volume_change a`` lies in ``[1 - volume_change, 1]``
@@ -58,6 +60,7 @@ from .motion import LVMotion, activation_curve
 from .output import preview_figure, write_phantom
 from .parameters import PRESETS, PhantomParameters
 from .simulate import Phantom, simulate
+from .variants import variant_parameters
 
 __all__ = [
     "PhantomParameters",
@@ -69,4 +72,5 @@ __all__ = [
     "write_phantom",
     "preview_figure",
     "activation_curve",
+    "variant_parameters",
 ]
