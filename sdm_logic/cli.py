@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         "phantom", help="write the tagged-MRI digital phantom (NIfTI + ground truth)"
     )
     ph.add_argument("--out", required=True, help="new or empty output folder")
+    ph.add_argument("--force", action="store_true", help="replace a non-empty --out")
     ph.add_argument("--preview", action="store_true", help="also write preview.png")
     ph.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     ph.add_argument("--cohort", type=int, metavar="N", help="write N studies + cohort.csv")
@@ -212,10 +213,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .errors import InputError
+    from .folders import atomic_output_dir
     from .imageio import load_study
     from .pipeline import analyze
     from .results import write_result_into
-    from .vtkio import atomic_output_dir
 
     rv = None
     if args.rv_insertion:
@@ -258,7 +259,7 @@ def _cmd_dicom(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .dicom import find_study, series_table, write_inputs
-    from .vtkio import atomic_output_dir
+    from .folders import atomic_output_dir
 
     study = find_study(args.folder, sa_series=_series_keys(args.sa_series))
     print(series_table(study))
@@ -300,16 +301,17 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
     """``sdm phantom``: simulate the phantom of ``--preset`` and write it to ``--out``."""
     from pathlib import Path
 
-    from .phantom import preview_figure, simulate, write_phantom
+    from .folders import atomic_output_dir
+    from .phantom import preview_figure, simulate, write_phantom_into
     from .phantom.dicom import dicom_values
-    from .vtkio import atomic_output_dir
 
     if args.cohort is not None or args.infarct_fraction is not None:
         return _phantom_cohort(args)
-    with atomic_output_dir(args.out) as tmp:  # refuses a non-empty --out before simulating
+    # refuses a non-empty --out (without --force) before simulating
+    with atomic_output_dir(args.out, force=args.force) as tmp:
         ph = simulate(**_preset_parameters(args, "params"), seed=args.seed, progress=True)
         paths = _phantom_dicom(ph, tmp) if args.dicom else {}
-        paths = write_phantom(dicom_values(ph) if args.dicom else ph, tmp, overwrite=True) | paths
+        paths = write_phantom_into(tmp, dicom_values(ph) if args.dicom else ph) | paths
         if args.preview:
             paths["preview"] = preview_figure(ph, tmp / "preview.png")
     for key, path in paths.items():
@@ -338,7 +340,7 @@ def _phantom_cohort(args: argparse.Namespace) -> int:
         raise ParameterError("--dicom writes one study as DICOM; omit it with --cohort")
     fraction = 0.5 if args.infarct_fraction is None else args.infarct_fraction
     table = write_cohort(args.out, args.cohort, infarct_fraction=fraction, seed=args.seed,
-                         progress=True, **_preset_parameters(args, "base"))
+                         force=args.force, progress=True, **_preset_parameters(args, "base"))
     print(f"cohort: {table}")
     return 0
 
@@ -359,8 +361,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     """``sdm validate``: the three experiments of Fig. 2 -> CSV, PNG, summary.json."""
+    from .folders import atomic_output_dir
     from .validation import ValidationSettings, run_validation, write_validation_into
-    from .vtkio import atomic_output_dir
 
     samples = args.samples if args.samples is not None else (50 if args.quick else 1000)
     settings = ValidationSettings(samples=samples, seed=args.seed)

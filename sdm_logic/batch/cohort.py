@@ -26,8 +26,8 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from ..errors import InputError, ParameterError
-from ..phantom import PhantomParameters, simulate, variant_parameters, write_phantom
-from ..phantom.output import prepare_output_dir
+from ..folders import atomic_output_dir
+from ..phantom import PhantomParameters, simulate, variant_parameters, write_phantom_into
 
 __all__ = [
     "COHORT_COLUMNS", "CohortEntry", "read_cohort", "write_cohort", "cohort_groups",
@@ -210,9 +210,10 @@ def write_cohort(
     infarct_fraction: float = 0.5,
     seed: int = 0,
     base: PhantomParameters | None = None,
+    force: bool = False,
     progress: bool = False,
 ) -> Path:
-    """Simulate a phantom cohort and write it with its ``cohort.csv``.
+    """Simulate a phantom cohort and write it with its ``cohort.csv``, atomically.
 
     Study ``k`` (id ``study_000`` ...) is the phantom ``base`` with the
     physiological spread of demo variant ``k`` (:func:`sdm_logic.phantom.variant_parameters`:
@@ -224,7 +225,7 @@ def write_cohort(
     ----------
     out_dir : path
         New or empty folder; receives ``study_###/`` (files of
-        :func:`~sdm_logic.phantom.write_phantom`) and ``cohort.csv``.
+        :func:`~sdm_logic.phantom.write_phantom_into`) and ``cohort.csv``.
     n : int
         Number of studies, >= 1.
     infarct_fraction : float, default 0.5
@@ -233,6 +234,11 @@ def write_cohort(
         Seed of the variants and of the noise.
     base : PhantomParameters, optional
         Settings shared by all studies (default the mouse phantom).
+    force : bool, default False
+        Replace a non-empty ``out_dir``; without it a non-empty folder is an
+        :class:`~sdm_logic.errors.OutputError`.  The folder is filled under a
+        temporary name and renamed (:func:`~sdm_logic.folders.atomic_output_dir`):
+        a failure leaves no half-written cohort.
     progress : bool, default False
         Print one line per written study.
 
@@ -242,30 +248,39 @@ def write_cohort(
         The written ``cohort.csv`` (paths in it are relative to its folder).
     """
     groups = cohort_groups(n, infarct_fraction)
-    out = prepare_output_dir(out_dir)
     base = base or PhantomParameters()
-    rows = []
-    for k, group in enumerate(groups):
-        study = f"study_{k:03d}"
-        params = _study_parameters(base, k, seed, group == "infarct")
-        ph = simulate(params, seed=seed + k)
-        paths = write_phantom(ph, out / study)
-        rel = {key: f"{study}/{p.name}" for key, p in paths.items()}
-        la_keys = sorted(key for key in rel if re.fullmatch(r"la\d+", key))
-        rows.append({
-            "study": study,
-            "group": group,
-            "sa": rel["sa"],
-            "sa_labels": rel["sa_labels"],
-            "la": ";".join(rel[key] for key in la_keys),
-            "la_labels": ";".join(rel[f"{key}_labels"] for key in la_keys),
-            "rv_insertion": " ".join(repr(float(v)) for v in ph.study.rv_insertion),
-        })
-        if progress:
-            print(f"sdm phantom: {study} ({group}) -> {out / study}")
-    table = out / "cohort.csv"
-    with open(table, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=COHORT_COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    return table
+    out = Path(out_dir).absolute()
+    with atomic_output_dir(out, force=force) as tmp:
+        rows = [_write_study(tmp, k, group, base, seed, shown=out if progress else None)
+                for k, group in enumerate(groups)]
+        with open(tmp / "cohort.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=COHORT_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+    return out / "cohort.csv"
+
+
+def _write_study(
+    folder: Path, k: int, group: str, base: PhantomParameters, seed: int, *, shown: Path | None
+) -> dict[str, str]:
+    """Simulate study ``k`` into ``folder/study_###``; its ``cohort.csv`` row.
+
+    ``shown``: the final cohort folder to print the study's line with (None: quiet).
+    """
+    study = f"study_{k:03d}"
+    ph = simulate(_study_parameters(base, k, seed, group == "infarct"), seed=seed + k)
+    (folder / study).mkdir()
+    paths = write_phantom_into(folder / study, ph)
+    rel = {key: f"{study}/{p.name}" for key, p in paths.items()}
+    la_keys = sorted(key for key in rel if re.fullmatch(r"la\d+", key))
+    if shown is not None:
+        print(f"sdm phantom: {study} ({group}) -> {shown / study}")
+    return {
+        "study": study,
+        "group": group,
+        "sa": rel["sa"],
+        "sa_labels": rel["sa_labels"],
+        "la": ";".join(rel[key] for key in la_keys),
+        "la_labels": ";".join(rel[f"{key}_labels"] for key in la_keys),
+        "rv_insertion": " ".join(repr(float(v)) for v in ph.study.rv_insertion),
+    }

@@ -43,7 +43,7 @@ API
 - ``ph.ground_truth(points=None)`` - dict of arrays (``ground_truth.npz``).
 - ``ph.es_frame`` - frame closest to end-systole.
 
-``write_phantom(ph, out_dir)`` writes ``sa.nii.gz``, ``la1.nii.gz`` ...
+``write_phantom(ph, out_dir, force=False)`` writes (atomically) ``sa.nii.gz``, ``la1.nii.gz`` ...
 (one per LA plane), the matching ``*_labels.nii.gz``, ``ground_truth.npz`` and
 ``phantom.json``; ``preview_figure(ph, png)`` draws the README figure.
 ``variant_parameters(k, seed=0, base=None)`` are the parameters of variant
@@ -57,7 +57,7 @@ differences.
 
 from .imaging import TagPattern
 from .motion import LVMotion, activation_curve
-from .output import preview_figure, write_phantom
+from .output import preview_figure, write_phantom, write_phantom_into
 from .parameters import PRESETS, PhantomParameters
 from .simulate import Phantom, simulate
 from .variants import variant_parameters
@@ -70,6 +70,7 @@ __all__ = [
     "TagPattern",
     "simulate",
     "write_phantom",
+    "write_phantom_into",
     "preview_figure",
     "activation_curve",
     "variant_parameters",

@@ -8,30 +8,49 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, OutputError
+from ..folders import atomic_output_dir
 from ..imageio import write_labels, write_stack
 from .simulate import Phantom
 
-__all__ = ["write_phantom", "preview_figure", "prepare_output_dir"]
-
-
-def prepare_output_dir(out_dir: str | Path, *, overwrite: bool = False) -> Path:
-    """Create ``out_dir`` if needed; :class:`OutputError` if it is a file or not empty."""
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputError(f"{out_dir}: exists and is not a folder; choose another --out")
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
-        raise OutputError(f"{out_dir}: folder is not empty; choose an empty or new folder")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{out_dir}: cannot create the folder ({exc.strerror})") from None
-    return out_dir
+__all__ = ["write_phantom", "write_phantom_into", "preview_figure"]
 
 
 def write_phantom(
-    phantom: Phantom, out_dir: str | Path, *, overwrite: bool = False
+    phantom: Phantom, out_dir: str | Path, *, force: bool = False
 ) -> dict[str, Path]:
-    """Write the study as a user would bring it, plus the ground truth.
+    """Write the study as a user would bring it, plus the ground truth, atomically.
+
+    The folder is filled under a temporary name next to ``out_dir`` and
+    renamed (:func:`~sdm_logic.folders.atomic_output_dir`): a failure leaves
+    no half-written folder.
+
+    Parameters
+    ----------
+    phantom : Phantom
+        From :func:`~sdm_logic.phantom.simulate`.
+    out_dir : str or Path
+        New or empty folder.
+    force : bool, default False
+        Replace a non-empty ``out_dir``.
+
+    Returns
+    -------
+    paths : dict of str to Path
+        Final paths of the files of :func:`write_phantom_into`.
+
+    Raises
+    ------
+    OutputError
+        If ``out_dir`` is a file, not empty (without ``force``), or cannot be written.
+    """
+    dest = Path(out_dir).absolute()
+    with atomic_output_dir(dest, force=force) as tmp:
+        paths = write_phantom_into(tmp, phantom)
+    return {key: dest / path.name for key, path in paths.items()}
+
+
+def write_phantom_into(folder: str | Path, phantom: Phantom) -> dict[str, Path]:
+    """Write the files of a phantom into an existing folder.
 
     Files: ``sa.nii.gz`` (4D x, y, slice, time; slices base to apex),
     ``la1.nii.gz`` ... ``la{m}.nii.gz`` (one slice each, one per LA plane;
@@ -42,12 +61,9 @@ def write_phantom(
 
     Parameters
     ----------
+    folder : str or Path
+        Existing folder (e.g. from :func:`~sdm_logic.folders.atomic_output_dir`).
     phantom : Phantom
-        From :func:`~sdm_logic.phantom.simulate`.
-    out_dir : str or Path
-        New or empty folder.
-    overwrite : bool, default False
-        Allow a non-empty folder (files of the same name are replaced).
 
     Returns
     -------
@@ -58,9 +74,9 @@ def write_phantom(
     Raises
     ------
     OutputError
-        If ``out_dir`` is a file, not empty, or cannot be created.
+        If a file cannot be written.
     """
-    out = prepare_output_dir(out_dir, overwrite=overwrite)
+    out = Path(folder)
     study = phantom.study
     groups = {"sa": study.sa_planes}
     for k, plane in enumerate(study.la_planes, start=1):

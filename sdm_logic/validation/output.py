@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..vtkio import atomic_output_dir
+from ..folders import atomic_output_dir
 from .experiments import Experiment, ValidationResult
 
 if TYPE_CHECKING:
@@ -58,7 +58,7 @@ def write_validation_into(folder: Path, result: ValidationResult) -> list[str]:
     Parameters
     ----------
     folder : Path
-        Folder to write into (e.g. from :func:`~sdm_logic.vtkio.atomic_output_dir`).
+        Folder to write into (e.g. from :func:`~sdm_logic.folders.atomic_output_dir`).
     result : ValidationResult
 
     Returns
