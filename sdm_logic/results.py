@@ -10,7 +10,7 @@ Layout of the folder (``sdm run`` and each study of ``sdm demo``)::
 
 :func:`frame_grids` and :func:`surfaces` build the VTK datasets of an
 :class:`~sdm_logic.pipeline.AnalysisResult` (the pipeline itself imports no
-VTK); :func:`viewable` gives a viewer such as the 3D Slicer module the same
+VTK); :func:`viewable` gives a viewer such as the 3D Slicer module the kind of
 object :func:`sdm_logic.loaded.load_result` reads back from a written folder.
 """
 
@@ -94,18 +94,19 @@ def surfaces(result: AnalysisResult) -> tuple[list[pv.PolyData], list[pv.PolyDat
 
 
 def viewable(result: AnalysisResult) -> LoadedResult:
-    """The meshes, surfaces, curves and summary of ``result``, as a viewer takes them.
+    """The meshes, surfaces and curves of ``result``, as a viewer takes them.
 
     Returns
     -------
     LoadedResult
         What :func:`~sdm_logic.loaded.load_result` reads from the folder
-        :func:`write_result` writes for ``result``, without the round trip.
+        :func:`write_result` writes for ``result``, without the round trip;
+        its ``summary`` is left empty (:func:`summary_of` gives it).
     """
     endo, epi = surfaces(result)
     return LoadedResult(
         name=result.study.name, frame_times=result.frame_times, grids=frame_grids(result),
-        endo=endo, epi=epi, curves=result.curves, summary=summary_of(result),
+        endo=endo, epi=epi, curves=result.curves,
     )
 
 

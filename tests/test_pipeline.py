@@ -79,6 +79,25 @@ def test_outputs_load_with_every_array(tmp_path, results):
         assert (out / name).is_file(), name
 
 
+def test_viewable_is_what_load_result_reads_back(tmp_path, results):
+    """results.viewable (Slicer after a run) equals the folder read back (Slicer after a load)."""
+    from sdm_logic.loaded import load_result
+    from sdm_logic.results import frame_grids, viewable
+
+    res = results["l1"]
+    view, back = viewable(res), load_result(write_result(tmp_path / "run", res))
+    assert view.name == back.name == res.study.name and len(view.grids) == res.study.n_frames
+    np.testing.assert_array_equal(view.frame_times, back.frame_times)
+    np.testing.assert_allclose(view.grids[3].points, res.positions[3])
+    for got, want in zip((view.grids, *view.surfaces()), (back.grids, back.endo, back.epi),
+                         strict=True):
+        np.testing.assert_allclose(got[-1].points, want[-1].points, atol=1e-5)
+        np.testing.assert_allclose(got[-1].point_data["Ecc"], want[-1].point_data["Ecc"],
+                                   atol=1e-6)
+    np.testing.assert_allclose(view.curves.values, back.curves.values, atol=1e-6)
+    assert frame_grids(res)[0].n_cells == len(res.model.cells)
+
+
 def test_progress_and_cancel(phantom):
     seen = []
 
