@@ -1,11 +1,13 @@
 """Output folders written all at once, or not at all.
 
 Every command that writes a folder (``sdm run``, ``sdm phantom``, ``sdm demo``,
-``sdm validate``, ``sdm dicom``, each study of ``sdm batch``) fills it through
-:func:`atomic_output_dir`: a hidden temporary sibling ``.<name>.tmp-*`` is
-renamed to the destination when writing succeeded, so an error or an interrupt
-mid-write leaves no half-written folder, and an existing non-empty folder is
-replaced only with ``force``.  The module imports no VTK.
+``sdm validate``, ``sdm dicom``) fills it through :func:`atomic_output_dir`: a
+hidden temporary sibling ``.<name>.tmp-*`` is renamed to the destination when
+writing succeeded, so an error or an interrupt mid-write leaves no half-written
+folder, and an existing non-empty folder is replaced only with ``force``
+(``--force``).  ``sdm batch`` writes each study folder the same way with
+``force`` (a rerun replaces a study it analyses again); its top folder collects
+the studies across reruns.  The module imports no VTK.
 """
 
 from __future__ import annotations
