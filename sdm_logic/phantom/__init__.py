@@ -43,9 +43,11 @@ API
 - ``ph.ground_truth(points=None)`` - dict of arrays (``ground_truth.npz``).
 - ``ph.es_frame`` - frame closest to end-systole.
 
-``write_phantom(ph, out_dir)`` writes ``sa.nii.gz``, ``la1.nii.gz`` ...
+``write_phantom(ph, out_dir, force=False)`` writes (atomically) ``sa.nii.gz``, ``la1.nii.gz`` ...
 (one per LA plane), the matching ``*_labels.nii.gz``, ``ground_truth.npz`` and
 ``phantom.json``; ``preview_figure(ph, png)`` draws the figure of ``docs/phantom.md``.
+``variant_parameters(k, seed=0, base=None)`` are the parameters of variant
+``k`` of the physiological spread (``sdm demo``'s Table 1, ``--cohort``).
 
 Guarantees (tested): ``inverse(forward(X))`` equals ``X`` to 1e-9 mm;
 ``det F = 1 - s(t) volume_change a`` lies in ``[1 - volume_change, 1]``
@@ -55,9 +57,10 @@ differences.
 
 from .imaging import TagPattern
 from .motion import LVMotion, activation_curve
-from .output import preview_figure, write_phantom
+from .output import preview_figure, write_phantom, write_phantom_into
 from .parameters import PRESETS, PhantomParameters
 from .simulate import Phantom, simulate
+from .variants import variant_parameters
 
 __all__ = [
     "PhantomParameters",
@@ -67,6 +70,8 @@ __all__ = [
     "TagPattern",
     "simulate",
     "write_phantom",
+    "write_phantom_into",
     "preview_figure",
     "activation_curve",
+    "variant_parameters",
 ]
