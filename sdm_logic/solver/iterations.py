@@ -140,9 +140,10 @@ def solve_l1l2(
     cannot raise it either; so the energy never increases.  Because the
     model fit is linear in ``y + e``, the fit at the extrapolated point is the
     same combination of fits already computed: one least-squares solve per
-    iteration, as in the plain alternation.  The iteration stops when every
-    column's proximal step ``z - w`` is small against its energy,
-    ``1e4 lam ||z - w||^2 <= tol |F|``; measured (``benchmarks/README.md``),
+    iteration, as in the plain alternation.  The columns (frames) are
+    independent problems: each stops once its proximal step ``z - w`` is small
+    against its energy, ``1e4 lam ||z - w||^2 <= tol |F|``, and later
+    iterations fit only the columns still running; measured (``benchmarks/README.md``),
     ``tol = 1e-6`` then leaves the objective within 2e-11 relative and the
     positions within 4e-6 mm of a ``tol = 1e-13`` solution.
 
@@ -151,39 +152,56 @@ def solve_l1l2(
     with missing observations).
     """
     lam = system.lam
+    tau = np.broadcast_to(tau, Y.shape)
     gamma = np.where(np.isfinite(tau), 2 * tau, 0.0)
 
-    def energy(e: np.ndarray, P: np.ndarray) -> np.ndarray:
-        return system.quadratic_min(Y + e, P) + lam * _penalty(e, gamma, groups)
+    def energy(e: np.ndarray, P: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return (system.quadratic_min(Y[:, cols] + e, P)
+                + lam * _penalty(e, gamma[:, cols], groups))
 
+    every = np.arange(Y.shape[1])
     x = np.zeros_like(Y)  # kept point, its fit and energy per column
     Px = system.predict(Y)
-    Fx = energy(x, Px)
-    x_prev, Px_prev = x, Px
-    w, Pw = x, Px  # extrapolated point and its fit
+    Fx = energy(x, Px, every)
+    x_prev, Px_prev = x.copy(), Px.copy()
+    w, Pw = x.copy(), Px.copy()  # extrapolated point and its fit
     t = np.ones(Y.shape[1])
     plain = np.ones(Y.shape[1], dtype=bool)  # columns whose step starts at the kept point
+    active = np.ones(Y.shape[1], dtype=bool)  # columns not yet converged
     energies = [Fx.sum()]
-    converged = False
     for _ in range(max_iter - 1):
-        z = shrink(Pw - Y, tau, groups)
-        Pz = system.predict(Y + z)
-        Fz = energy(z, Pz)
-        keep = (Fz <= Fx) | plain  # a plain step cannot raise the energy (beyond rounding)
-        x_prev, Px_prev = x, Px
-        x, Px = np.where(keep, z, x), np.where(keep, Pz, Px)
-        Fx = np.where(keep, Fz, Fx)
+        c = np.flatnonzero(active)
+        z = shrink(Pw[:, c] - Y[:, c], tau[:, c], groups)
+        Pz = system.predict(Y[:, c] + z)
+        Fz = energy(z, Pz, c)
+        keep = (Fz <= Fx[c]) | plain[c]  # a plain step cannot raise the energy (beyond rounding)
+        x_prev[:, c], Px_prev[:, c] = x[:, c], Px[:, c]
+        x[:, c], Px[:, c] = np.where(keep, z, x[:, c]), np.where(keep, Pz, Px[:, c])
+        Fx[c] = np.where(keep, Fz, Fx[c])
         energies.append(Fx.sum())
-        if np.all(1e4 * lam * np.sum((z - w) ** 2, axis=0) <= tol * np.abs(Fx)):
-            converged = True
+        # a column is done once its own proximal step is small: it is then left as it is
+        active[c] = 1e4 * lam * np.sum((z - w[:, c]) ** 2, axis=0) > tol * np.abs(Fx[c])
+        if not active.any():
             break
-        t_next = np.where(keep, (1 + np.sqrt(1 + 4 * t**2)) / 2, 1.0)
-        a = np.where(keep, t / t_next, 0.0)  # toward z; zero restarts from x
-        c = np.where(keep, (t - 1) / t_next, 0.0)  # momentum of the kept points
-        w = x + a * (z - x) + c * (x - x_prev)
-        Pw = Px + a * (Pz - Px) + c * (Px - Px_prev)
-        t, plain = t_next, ~keep
-    return Solution(Y + x, Px, x, np.array(energies), converged)
+        _extrapolate(active, c, keep, t, plain, (x, x_prev, z, w), (Px, Px_prev, Pz, Pw))
+    return Solution(Y + x, Px, x, np.array(energies), not active.any())
+
+
+def _extrapolate(active, c, keep, t, plain, points, fits) -> None:
+    """FISTA momentum of the active columns ``c`` (in place): ``w`` and ``Pw`` from x, z.
+
+    ``points`` and ``fits`` are ``(x, x_prev, z, w)`` and the same for the fits;
+    ``z`` holds the columns ``c`` only.  ``t`` and ``plain`` are updated.
+    """
+    on = active[c]
+    cols, kept = c[on], keep[on]
+    t_next = np.where(kept, (1 + np.sqrt(1 + 4 * t[cols] ** 2)) / 2, 1.0)
+    a = np.where(kept, t[cols] / t_next, 0.0)  # toward z; zero restarts from x
+    b = np.where(kept, (t[cols] - 1) / t_next, 0.0)  # momentum of the kept points
+    for x, x_prev, z, w in (points, fits):
+        x_c = x[:, cols]
+        w[:, cols] = x_c + a * (z[:, on] - x_c) + b * (x_c - x_prev[:, cols])
+    t[cols], plain[cols] = t_next, ~kept
 
 
 BALANCE_AT = 20
