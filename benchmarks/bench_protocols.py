@@ -66,7 +66,11 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "human SA-only": ("human", {"la_angles_deg": ()}),
     # 14 slices 8 mm apart, 8 mm above the base to 6 mm below the epicardial apex
     "human 14 SA base+8..apex-6": ("human", {"n_sa": 14, "sa_base_offset": -8.0}),
+    # diagnostic, not in the default matrix: the human study with saturation tags (no
+    # magnitude SPAMM offset) isolates the tracking loss of the fading SPAMM frames
+    "human raised-cosine tags": ("human", {"tag_model": "raised_cosine"}),
 }
+DIAGNOSTIC = ("human raised-cosine tags",)
 QUICK = ("mouse", "mouse SA-only", "human")
 
 
@@ -188,13 +192,14 @@ def segment_table(rows: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), metavar="NAME",
-                    help=f"variants to run (default all): {list(VARIANTS)}")
+                    help=f"variants to run (default all but {list(DIAGNOSTIC)}): {list(VARIANTS)}")
     ap.add_argument("--quick", action="store_true", help=f"only {list(QUICK)}")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="also write the rows here")
     ap.add_argument("--markdown", help="also write the tables here")
     args = ap.parse_args()
-    names = args.variants or (list(QUICK) if args.quick else list(VARIANTS))
+    names = args.variants or (list(QUICK) if args.quick
+                              else [v for v in VARIANTS if v not in DIAGNOSTIC])
     rows = []
     for name in names:  # sequentially, each in a fresh process (its own peak memory)
         with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
