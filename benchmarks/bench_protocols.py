@@ -24,7 +24,7 @@ Limits (issue 14, item 5): ES error < 8 %, |Ecc| < 0.02, |Ell| < 0.03,
 |Err| < 0.06, verdict good, infarct segments within 0.03.
 
 Run: ``python benchmarks/bench_protocols.py [--variants NAME ...] [--quick]
-[--json OUT] [--markdown OUT] [--seed 0]``; prints one line per variant as it
+[--json OUT] [--markdown OUT] [--seed 0] [--tables-from JSON]``; prints one line per variant as it
 finishes, then the markdown table (variant x measure, FAIL marks a missed limit).
 """
 
@@ -172,20 +172,20 @@ def table(rows: list[dict]) -> str:
 
 
 def segment_table(rows: list[dict]) -> str:
-    """Markdown table of the infarct variants: peak Ecc per AHA segment, measured vs truth."""
+    """Markdown table of the infarct variants: peak Ecc per AHA segment, truth and each method."""
     lines = []
     for row in rows:
-        for method, m in row["methods"].items():
-            seg = m.get("segments_Ecc")
-            if seg is None:
-                continue
-            if not lines:
-                lines = ["| variant | method | " + " | ".join(str(k) for k in range(1, 18)) + " |",
-                         "|" + "---|" * 19]
-            for key in ("truth", "measured"):
-                label = "truth" if key == "truth" else LABELS[method]
-                vals = ["-" if not np.isfinite(v) else f"{v:+.3f}" for v in seg[key]]
-                lines.append(f"| {row['variant']} | {label} | " + " | ".join(vals) + " |")
+        seg = {m: v["segments_Ecc"] for m, v in row["methods"].items() if "segments_Ecc" in v}
+        if not seg:
+            continue
+        if not lines:
+            lines = ["| variant | peak Ecc of | " + " | ".join(str(k) for k in range(1, 18)) + " |",
+                     "|" + "---|" * 19]
+        series = [("truth", next(iter(seg.values()))["truth"])]
+        series += [(LABELS[m], v["measured"]) for m, v in seg.items()]
+        for label, values in series:
+            cells = ["-" if not np.isfinite(v) else f"{v:+.3f}" for v in values]
+            lines.append(f"| {row['variant']} | {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -197,7 +197,13 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="also write the rows here")
     ap.add_argument("--markdown", help="also write the tables here")
+    ap.add_argument("--tables-from", metavar="JSON", help="only print the tables of a --json file")
     args = ap.parse_args()
+    if args.tables_from:
+        with open(args.tables_from) as f:
+            rows = json.load(f)
+        print(table(rows) + "\n\n" + segment_table(rows))
+        return
     names = args.variants or (list(QUICK) if args.quick
                               else [v for v in VARIANTS if v not in DIAGNOSTIC])
     rows = []
