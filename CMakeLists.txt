@@ -7,7 +7,7 @@ project(SDMExtension)
 set(EXTENSION_HOMEPAGE "https://github.com/sdm-developers/SDM#use-in-3d-slicer")
 set(EXTENSION_CATEGORY "Cardiac")
 set(EXTENSION_CONTRIBUTORS "SDM developers (Sparse Deformable Models project)")
-set(EXTENSION_DESCRIPTION "Myocardial strain from tagged cine MRI with sparse deformable models (Yu et al., IPMI 2013): tag tracking, a meshless left-ventricle model robust to tracking outliers, and Green-Lagrange strain per AHA segment, shown as a strain-coloured mesh that plays with the cine.")
+set(EXTENSION_DESCRIPTION "Myocardial strain from tagged cine MRI with sparse deformable models (Yu et al., IPMI 2013): tag tracking, a meshless left-ventricle model robust to tracking outliers, and Green-Lagrange strain per AHA segment, shown as a strain-colored mesh that plays with the cine.")
 set(EXTENSION_ICONURL "https://raw.githubusercontent.com/sdm-developers/SDM/main/SDMExtension/SDM/Resources/Icons/SDM.png")
 set(EXTENSION_SCREENSHOTURLS "https://raw.githubusercontent.com/sdm-developers/SDM/main/docs/images/slicer_mesh.png")
 set(EXTENSION_DEPENDS "NA") # Specified as a list or "NA" if no dependencies

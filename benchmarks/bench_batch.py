@@ -1,7 +1,7 @@
 """Speed of ``sdm batch`` (dask.distributed, 2 worker processes) against serial runs.
 
-Serial = the studies analysed one after another in one process, each as ``sdm
-run`` does it (read, analyse, write atomically; NumPy/BLAS free to use every
+Serial = the studies analyzed one after another in one process, each as ``sdm
+run`` does it (read, analyze, write atomically; NumPy/BLAS free to use every
 core).  Batch = :func:`sdm_logic.batch.run_batch` on a new ``LocalCluster``
 with ``--workers`` single-threaded processes, cluster start-up and
 aggregation included.  Prints every repeat and the medians.

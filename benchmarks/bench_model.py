@@ -73,7 +73,7 @@ def accuracy(model, phantom) -> None:
         f"{np.mean(dist <= model.spacing):.4f}"
     )
     print(
-        f"apex error {np.linalg.norm(model.apex - mo.apex):.4f} mm, base centre error "
+        f"apex error {np.linalg.norm(model.apex - mo.apex):.4f} mm, base center error "
         f"{np.linalg.norm(model.base_center - mo.base_center):.4f} mm"
     )
     print(

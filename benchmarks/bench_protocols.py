@@ -2,7 +2,7 @@
 
 Each variant is a phantom preset (:meth:`sdm_logic.phantom.PhantomParameters.preset`)
 with a few parameters changed (tag layout, LA planes or none, SA coverage,
-SNR, an infarct).  It is simulated with a fixed seed and analysed by
+SNR, an infarct).  It is simulated with a fixed seed and analyzed by
 :func:`sdm_logic.pipeline.compare_methods` (the entry of ``sdm run``:
 ``analyze`` is its one-method case) with default :class:`SDMParameters`
 (tags detected per plane, every default derived from the data), LDM and
@@ -18,7 +18,7 @@ SDM-L1+L2 sharing tracks, model and factorization.  Measures, per method:
 
 and per variant the wall time of the analysis (tracking to strain, both
 methods) and the peak resident memory of the process that simulated and
-analysed it (every variant runs in a fresh process, one after the other).
+analyzed it (every variant runs in a fresh process, one after the other).
 
 Limits (issue 14, item 5): ES error < 8 %, |Ecc| < 0.02, |Ell| < 0.03,
 |Err| < 0.06, verdict good, infarct segments within 0.03.
@@ -112,7 +112,7 @@ def _measure(phantom: Phantom, result: AnalysisResult, truth, infarct: bool) -> 
 
 
 def run_variant(name: str, seed: int) -> dict:
-    """Simulate and analyse one variant; its measures per method, timing and peak memory."""
+    """Simulate and analyze one variant; its measures per method, timing and peak memory."""
     preset, changes = VARIANTS[name]
     params = PhantomParameters.preset(preset, **changes)
     phantom = simulate(params, seed=seed)

@@ -56,7 +56,7 @@ def make_problem(n: int, frames: int, seed: int = 0):
 
 
 def objective(sdm, idx, T: np.ndarray, target: np.ndarray, lam: float, gamma: float) -> float:
-    """Eq. 5 with e minimised out (Huber form), T (4n, 3) in sdm's normalised coordinates."""
+    """Eq. 5 with e minimized out (Huber form), T (4n, 3) in sdm's normalized coordinates."""
     r = build_D(sdm._vh, idx) @ T - target
     M = gamma / 2
     a = np.abs(r)
@@ -65,7 +65,7 @@ def objective(sdm, idx, T: np.ndarray, target: np.ndarray, lam: float, gamma: fl
 
 
 def identity_T(sdm) -> np.ndarray:
-    """Identity transforms in normalised coordinates: T_i^T v_i = x_i."""
+    """Identity transforms in normalized coordinates: T_i^T v_i = x_i."""
     vh = sdm._vh
     c = sdm.points.mean(axis=0)
     s = float(np.sqrt(np.mean(np.sum((sdm.points - c) ** 2, axis=1))))

@@ -2,7 +2,7 @@
 
 Each variant is the default mouse phantom with another tag layout (``--set
 tag_model=spamm`` for magnitude 1-1 SPAMM tags, ``--set tag_fading=1.5`` for the
-myocardial T1 of a mouse at 7 T); it is analysed by
+myocardial T1 of a mouse at 7 T); it is analyzed by
 :func:`sdm_logic.pipeline.compare_methods` with automatic tag detection (no tag
 option given) and scored against the phantom's analytic motion:
 
@@ -39,7 +39,7 @@ MEASURES = ("es_median_error_mm", "peak_Ecc_error", "peak_Ell_error", "peak_Err_
 
 
 def run_variant(name: str, changes: dict, seed: int) -> dict:
-    """Analyse one variant with LDM and SDM-L1+L2; scores, tags found and timing."""
+    """Analyze one variant with LDM and SDM-L1+L2; scores, tags found and timing."""
     phantom = simulate(PhantomParameters(**changes), seed=seed)
     t0 = time.perf_counter()
     results = compare_methods(phantom.study, methods=("ldm", "l1l2"))

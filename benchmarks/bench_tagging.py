@@ -77,14 +77,14 @@ def field_errors(ph, tracks, n, use_lines, *, width=4.0, ridge=1e-2):
     mask = plane.labels == 2
     jj, ii = np.nonzero(mask)
     px = np.stack([ii, jj], 1).astype(float)
-    centre = px.mean(axis=0)
-    radial = (px - centre) / np.linalg.norm(px - centre, axis=1, keepdims=True)
+    center = px.mean(axis=0)
+    radial = (px - center) / np.linalg.norm(px - center, axis=1, keepdims=True)
     g0, g1 = px.min(0) - width, px.max(0) + width
     ci, cj = np.meshgrid(np.arange(g0[0], g1[0], width), np.arange(g0[1], g1[1], width))
-    centres = np.stack([ci.ravel(), cj.ravel()], 1)
+    centers = np.stack([ci.ravel(), cj.ravel()], 1)
 
     def rbf(x):
-        return np.exp(-0.5 * np.sum((x[:, None] - centres[None]) ** 2, -1) / width**2)
+        return np.exp(-0.5 * np.sum((x[:, None] - centers[None]) ** 2, -1) / width**2)
 
     sel = (tracks.plane == n) & ((tracks.kind == INTERSECTION) | use_lines)
     x0 = tracks.pixels[0, sel]
@@ -104,7 +104,7 @@ def field_errors(ph, tracks, n, use_lines, *, width=4.0, ridge=1e-2):
             use = ok & (np.linalg.norm(dvec, axis=1) > 0)
             rows_a.append(phi0[use][:, :, None] * dvec[use][:, None, :])
             rhs.append(np.sum(d[use] * dvec[use], axis=1))
-        a = np.concatenate(rows_a).reshape(-1, 2 * len(centres))
+        a = np.concatenate(rows_a).reshape(-1, 2 * len(centers))
         b = np.concatenate(rhs)
         coef = np.linalg.solve(a.T @ a + ridge * np.eye(a.shape[1]), a.T @ b).reshape(-1, 2)
         u = phi_eval @ coef
@@ -126,11 +126,11 @@ def transmural_slope(ph, tracks, truth, n, kind):
     """
     es = ph.es_frame
     mask = ph.study.planes[n].labels == 2
-    centre = np.argwhere(mask)[:, ::-1].mean(axis=0)
+    center = np.argwhere(mask)[:, ::-1].mean(axis=0)
     sel = (tracks.plane == n) & (tracks.kind == kind) & tracks.valid[es]
     sel &= np.all(np.isfinite(truth[es]), axis=1)
     ed = tracks.pixels[0, sel]
-    r = ed - centre
+    r = ed - center
     radius = np.hypot(*r.T)
 
     def slope(x):

@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also write the study as DICOM: dicom/ (MR Image) and dicom_enhanced/")
     ph.set_defaults(func=_cmd_phantom)
 
-    run = sub.add_parser("run", help="analyse a tagged cine study from files")
+    run = sub.add_parser("run", help="analyze a tagged cine study from files")
     run.add_argument("--sa", required=True, help="short-axis 4D image or DICOM study folder")
     run.add_argument("--labels", required=True, help="ED label map on the SA grid (.seg.nrrd too)")
     run.add_argument("--la", nargs="+", default=[], help="long-axis 4D images or DICOM folders")
@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--force", action="store_true", help="replace a non-empty --out")
     val.set_defaults(func=_cmd_validate)
 
-    bat = sub.add_parser("batch", help="analyse a cohort.csv on dask.distributed")
+    bat = sub.add_parser("batch", help="analyze a cohort.csv on dask.distributed")
     bat.add_argument("cohort", help="cohort table (sdm phantom --cohort writes one)")
     bat.add_argument("--out", required=True, help="output folder; a rerun skips complete studies")
     bat.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786)")
@@ -209,7 +209,7 @@ def _progress_bar(desc: str):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    """``sdm run``: read a study, analyse it, write the outputs atomically."""
+    """``sdm run``: read a study, analyze it, write the outputs atomically."""
     import numpy as np
 
     from .errors import InputError
@@ -352,7 +352,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     params = _parameters(args)
     report = run_batch(args.cohort, args.out, params, scheduler=args.scheduler,
                        workers=args.workers, progress=True)
-    print(f"sdm batch: {len(report.analysed)} analysed, {len(report.skipped)} already complete, "
+    print(f"sdm batch: {len(report.analyzed)} analyzed, {len(report.skipped)} already complete, "
           f"{len(report.failures)} failed ({report.seconds:.1f} s) -> {report.out_dir}")
     for f in report.failures:
         print(f"  failed {f.study}: {f.error_type}: {f.message}", file=sys.stderr)

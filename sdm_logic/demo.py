@@ -157,7 +157,7 @@ def run_demo(
             with threadpool_limits(1 if others else None):
                 phantom, results, extra = _run_variant(0, seed, params, base)
             if progress is not None:
-                progress(0.5, "default phantom analysed; waiting for the variants")
+                progress(0.5, "default phantom analyzed; waiting for the variants")
             all_scores = [extra["scores"], *futures]
         rows = [
             {"variant": k, "method": m, **s}

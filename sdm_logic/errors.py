@@ -34,7 +34,7 @@ class GeometryError(SDMError):
 
 
 class GraphError(SDMError):
-    """The meshless neighbour graph is unusable (disconnected, too few neighbours)."""
+    """The meshless neighbor graph is unusable (disconnected, too few neighbors)."""
 
 
 class ObservabilityError(SDMError):

@@ -1,7 +1,7 @@
-"""Meshless neighbourhoods and their weights.
+"""Meshless neighborhoods and their weights.
 
 The internal energy of the sparse deformable model (Eq. 1 of the paper) couples
-each point to its neighbours.  Neighbourhoods here are *symmetric*
+each point to its neighbors.  Neighborhoods here are *symmetric*
 (``j in N(i)`` iff ``i in N(j)``): with directed k-NN rows the normal matrix of
 the model has free local modes and is singular.
 
@@ -30,7 +30,7 @@ __all__ = ["NeighborGraph", "build_graph"]
 
 @dataclass(frozen=True)
 class NeighborGraph:
-    """A symmetric neighbour graph over ``n`` points.
+    """A symmetric neighbor graph over ``n`` points.
 
     Attributes
     ----------
@@ -51,11 +51,11 @@ class NeighborGraph:
 
     @property
     def median_distance(self) -> float:
-        """Median neighbour distance, mm."""
+        """Median neighbor distance, mm."""
         return float(np.median(self.distances))
 
     def degree(self) -> np.ndarray:
-        """Number of neighbours of every point, ndarray of shape (n,)."""
+        """Number of neighbors of every point, ndarray of shape (n,)."""
         return np.bincount(self.edges[:, 0], minlength=self.n_points)
 
     def adjacency(self) -> sp.csr_matrix:
@@ -71,10 +71,10 @@ _TIE_DECIMALS = 8
 def _nearest(tree: cKDTree, pts: np.ndarray, k: int) -> np.ndarray:
     """Indices (n, k) of each point's ``k`` nearest other points, ties broken by index.
 
-    On a regular lattice many neighbours are exactly equidistant; which of them
+    On a regular lattice many neighbors are exactly equidistant; which of them
     a k-d tree returns depends on rounding, so the same cloud in other units
     (x10) would get another graph.  Distances are compared rounded to
-    ``_TIE_DECIMALS`` digits of the median nearest-neighbour distance, and
+    ``_TIE_DECIMALS`` digits of the median nearest-neighbor distance, and
     equal ones are taken in index order; more candidates are fetched until no
     row's tie group is cut.
     """
@@ -99,14 +99,14 @@ def _nearest(tree: cKDTree, pts: np.ndarray, k: int) -> np.ndarray:
 def build_graph(
     points: np.ndarray, *, neighbors: int = 12, radius: float | None = None
 ) -> NeighborGraph:
-    """Symmetric neighbour graph of a point cloud.
+    """Symmetric neighbor graph of a point cloud.
 
     Parameters
     ----------
     points : ndarray of shape (n, 3)
         Point positions, mm.
     neighbors : int, default 12
-        ``k`` of the k-nearest-neighbour graph, symmetrised (an edge exists when
+        ``k`` of the k-nearest-neighbor graph, symmetrised (an edge exists when
         either end point has the other among its ``k`` nearest).  Ignored when
         ``radius`` is given.
     radius : float, optional
@@ -120,7 +120,7 @@ def build_graph(
     ------
     GraphError
         If the graph is not connected (the motion of a separate component
-        would not be determined by the others), or a point has no neighbour.
+        would not be determined by the others), or a point has no neighbor.
     InputError
         If ``points`` is malformed or has duplicate points.
     """
@@ -150,7 +150,7 @@ def build_graph(
     n_comp, _ = connected_components(adj, directed=False)
     if n_comp > 1:
         raise GraphError(
-            f"the neighbour graph has {n_comp} disconnected components; increase "
+            f"the neighbor graph has {n_comp} disconnected components; increase "
             "`neighbors` (or `radius`) or remove separate point clusters"
         )
     h = float(np.median(dist))

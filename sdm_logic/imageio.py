@@ -7,7 +7,7 @@ geometry, and an end-diastolic (ED) label map per plane.
 Array conventions follow SimpleITK's ``GetArrayFromImage``: a plane's images are
 ``(F, rows, cols)``, indexed ``[frame, j, i]`` where ``i`` runs along the first
 image axis (ITK index x) and ``j`` along the second (ITK index y).  Physical
-coordinates are millimetres in the LPS space of the input files.
+coordinates are millimeters in the LPS space of the input files.
 
 On disk a stack is a 4D image ``(x, y, slice, time)`` (NIfTI, NRRD, MHA) whose
 first three axes carry the spatial origin, spacing and direction, or a scanner
@@ -55,7 +55,7 @@ class PlaneGeometry:
     Attributes
     ----------
     origin : ndarray of shape (3,)
-        Physical position (mm, LPS) of the centre of pixel ``(i, j) = (0, 0)``.
+        Physical position (mm, LPS) of the center of pixel ``(i, j) = (0, 0)``.
     direction : ndarray of shape (3, 3)
         Columns are unit vectors: the image ``i`` axis, the image ``j`` axis and
         the plane normal (ITK direction matrix of the 3D stack).
@@ -315,7 +315,7 @@ def planes_from_grid(
     arr : ndarray of shape (F, S, rows, cols)
         Images per frame and slice.
     origin : ndarray of shape (3,)
-        Centre of the first pixel of slice 0, mm LPS.
+        Center of the first pixel of slice 0, mm LPS.
     direction : ndarray of shape (3, 3)
         Columns: the ``i`` axis, the ``j`` axis and the slice normal.
     spacing : ndarray of shape (3,)

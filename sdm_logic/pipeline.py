@@ -56,8 +56,8 @@ class SDMParameters:
         Eq. 3, 4 or 5 of the paper.
     lam : float, default 10.0
         Stiffness weight ``lambda`` of the external energy, dimensionless: the
-        affine transforms act on coordinates normalised by the model's RMS
-        radius and the neighbour weights are relative to its median edge, so
+        affine transforms act on coordinates normalized by the model's RMS
+        radius and the neighbor weights are relative to its median edge, so
         ``||K T||^2`` and ``||D_c T - V'_c||^2`` are both mm^2 and a study in
         other units (every length x10) gets the same fit, scaled.  The paper
         gives no value; 10 is measured on the phantom
@@ -66,12 +66,12 @@ class SDMParameters:
         thickening for outliers, above ~30 the fit follows tracking noise and
         LDM's missing-data iterations slow.
     gamma : float or None, default None
-        Sparsity weight of Eq. 5, mm; None = one tenth of the median neighbour
+        Sparsity weight of Eq. 5, mm; None = one tenth of the median neighbor
         distance of the model (paper, Sec. 3.1).
     group : bool, default False
         Reject a control point's error as a whole (group sparsity).
     neighbors : int, default 12
-        k of the symmetrised k-NN neighbour graph of the model.
+        k of the symmetrised k-NN neighbor graph of the model.
     spacing : float or None, default None
         Model point spacing, mm; None = chosen from the image resolution.
     reference_frame : int, default 0
@@ -274,7 +274,7 @@ def _drop_off_model(used: np.ndarray, dropped: np.ndarray) -> list[str]:
     used[np.flatnonzero(used)[dropped]] = False
     return [
         f"{dropped.sum()} of {len(dropped)} tracked points lie beyond the model's myocardium "
-        "(more than two model spacings from the fitted wall and the labelled myocardium) and "
+        "(more than two model spacings from the fitted wall and the labeled myocardium) and "
         "were dropped"
     ]
 
@@ -350,7 +350,7 @@ def compare_methods(
     methods: tuple[str, ...] = METHODS,
     progress: Progress | None = None,
 ) -> dict[str, AnalysisResult]:
-    """Analyse one study with several methods sharing tracks, model and factorization.
+    """Analyze one study with several methods sharing tracks, model and factorization.
 
     Returns
     -------

@@ -100,7 +100,7 @@ def plot_strain_curves(
         Figure title.
     questionable : sequence of int, default ()
         Frames the quality verdict found questionable, shaded (each frame's
-        span reaches halfway to its neighbours).
+        span reaches halfway to its neighbors).
 
     Returns
     -------
@@ -136,7 +136,7 @@ def plot_strain_curves(
 
 
 def _shade_frames(ax, x: np.ndarray, frames: Sequence[int]) -> None:
-    """Shade the spans of ``frames`` on the axis ``x`` (F,), each halfway to its neighbours."""
+    """Shade the spans of ``frames`` on the axis ``x`` (F,), each halfway to its neighbors."""
     if len(frames) == 0:
         return
     if min(frames) < 0 or max(frames) >= len(x):
@@ -150,7 +150,7 @@ def _shade_frames(ax, x: np.ndarray, frames: Sequence[int]) -> None:
 
 
 def _bullseye_wedges():
-    """(segment, inner radius, centre angle deg, width deg) in the AHA bullseye layout."""
+    """(segment, inner radius, center angle deg, width deg) in the AHA bullseye layout."""
     out = [(17, 0.0, 90.0, 360.0)]
     for k in range(1, 13):  # basal outer ring, mid ring: 1 at the top, counter-clockwise
         out.append((k, 3.0 if k <= 6 else 2.0, 90.0 + 60.0 * ((k - 1) % 6), 60.0))
@@ -169,9 +169,9 @@ def plot_bullseye(
     """AHA 17-segment bullseye of peak strains, saved as PNG.
 
     Standard layout, as seen from the apex: outer ring basal (1 anterior at the
-    top, septum on the left), then mid, apical, apex (17) in the centre.  Each
-    segment shows its number and its peak (percent); colours use a diverging
-    map centred on zero; empty segments are grey.
+    top, septum on the left), then mid, apical, apex (17) in the center.  Each
+    segment shows its number and its peak (percent); colors use a diverging
+    map centered on zero; empty segments are gray.
 
     Parameters
     ----------
@@ -195,11 +195,11 @@ def plot_bullseye(
         vmax = np.nanmax(np.abs(peaks)) if np.isfinite(peaks).any() else 1.0
         norm = colors.Normalize(-vmax, vmax)
         ax = fig.add_subplot(1, len(components), p + 1, projection="polar")
-        for seg, r0, centre, width in _bullseye_wedges():
+        for seg, r0, center, width in _bullseye_wedges():
             v = peaks[seg - 1]
             face = cmap(norm(v)) if np.isfinite(v) else (0.85, 0.85, 0.85, 1)
             ax.bar(
-                np.deg2rad(centre),
+                np.deg2rad(center),
                 1.0,
                 width=np.deg2rad(width),
                 bottom=r0,
@@ -211,7 +211,7 @@ def plot_bullseye(
             dark = np.isfinite(v) and abs(v) > 0.6 * vmax
             text = f"{seg}\n{v:.1f}" if np.isfinite(v) else f"{seg}\n-"
             ax.text(
-                np.deg2rad(centre),
+                np.deg2rad(center),
                 rt,
                 text,
                 ha="center",
@@ -241,11 +241,11 @@ def render_strain(
     title: str = "Ecc at end-systole",
     window_size: tuple[int, int] = (1100, 550),
 ) -> Path:
-    """Off-screen render of the LV coloured by a strain component, saved as PNG.
+    """Off-screen render of the LV colored by a strain component, saved as PNG.
 
     Two views side by side: the whole LV (epicardium) and the LV cut in half
-    along the long axis (endocardium and wall), with a diverging colour map
-    centred on zero and a scalar bar in percent.
+    along the long axis (endocardium and wall), with a diverging color map
+    centered on zero and a scalar bar in percent.
 
     Parameters
     ----------

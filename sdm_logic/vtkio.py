@@ -12,7 +12,7 @@ with point data
   that are not control points or not observed in the frame) and
   ``OutlierMagnitude`` (n,) mm (0 for non-control points): what the solver saw.
 
-Endo- and epicardial surfaces (Fig. 4 of the paper) are moved and coloured by
+Endo- and epicardial surfaces (Fig. 4 of the paper) are moved and colored by
 linear interpolation from the model points, as in the paper: every surface
 vertex takes the barycentric combination of the four corners of the ED model
 tetrahedron containing it (exact for fields linear over the cell); a vertex
@@ -203,7 +203,7 @@ def surface_series(
     *,
     frame_times: np.ndarray | None = None,
 ) -> list[pv.PolyData]:
-    """A surface moved and coloured with the model, one PolyData per frame.
+    """A surface moved and colored with the model, one PolyData per frame.
 
     Parameters
     ----------

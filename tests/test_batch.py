@@ -386,7 +386,7 @@ def test_rerun_skips_complete_studies(killed_run, capsys):
               for e in killed_run["entries"]}
     table = out.parent / "cohort.csv"
     assert main(["batch", str(table), "--out", str(out), "--workers", "1"]) == 1
-    assert "0 analysed, 2 already complete, 1 failed" in capsys.readouterr().out
+    assert "0 analyzed, 2 already complete, 1 failed" in capsys.readouterr().out
     for study, stamp in stamps.items():
         assert (study_folder(out, study) / "summary.json").stat().st_mtime_ns == stamp
     with open(out / "failures.csv", newline="") as fh:

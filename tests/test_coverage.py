@@ -1,4 +1,4 @@
-"""Issue 14 item 3: any SA slice coverage is analysed, the model covers the tracked myocardium."""
+"""Issue 14 item 3: any SA slice coverage is analyzed, the model covers the tracked myocardium."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def _geometry(origin=(0.0, 0.0, 0.0)) -> PlaneGeometry:
     return PlaneGeometry(origin=origin, direction=np.eye(3), spacing=(0.5, 0.25), thickness=2.0)
 
 
-def test_labelled_myocardium_is_the_mask_within_reach_of_its_plane():
+def test_labeled_myocardium_is_the_mask_within_reach_of_its_plane():
     mask = np.zeros((8, 6), bool)  # rows j, cols i
     mask[2, 3] = True  # pixel (i, j) = (3, 2) at x = 1.5, y = 0.5
     contours = Contours(
@@ -48,14 +48,14 @@ def test_labelled_myocardium_is_the_mask_within_reach_of_its_plane():
         [1.5, 0.5, 0.0],    # on the pixel
         [1.7, 0.6, 0.4],    # same pixel, 0.4 mm off the plane
         [1.5, 0.5, 0.6],    # beyond the reach
-        [1.0, 0.5, 0.0],    # the neighbouring pixel (i = 2), not myocardium
+        [1.0, 0.5, 0.0],    # the neighboring pixel (i = 2), not myocardium
         [1.5, -3.0, 0.0],   # off the image
     ])
-    assert contours.labelled_myocardium(pts, reach=0.5).tolist() == [1, 1, 0, 0, 0]
+    assert contours.labeled_myocardium(pts, reach=0.5).tolist() == [1, 1, 0, 0, 0]
     # the slab (half the thickness, 1 mm) bounds the reach
-    assert contours.labelled_myocardium(pts, reach=5.0).tolist() == [1, 1, 1, 0, 0]
+    assert contours.labeled_myocardium(pts, reach=5.0).tolist() == [1, 1, 1, 0, 0]
     no_labels = Contours(**{**contours.__dict__, "myocardium": ()})
-    assert not no_labels.labelled_myocardium(pts, reach=5.0).any()
+    assert not no_labels.labeled_myocardium(pts, reach=5.0).any()
 
 
 def test_insert_controls_drops_a_few_far_points_and_refuses_many():
@@ -71,31 +71,31 @@ def test_insert_controls_drops_a_few_far_points_and_refuses_many():
 
 
 @pytest.fixture(scope="module", params=list(COVERAGE), ids=list(COVERAGE))
-def analysed(request):
+def analyzed(request):
     phantom = simulate(PhantomParameters(**FAST, **COVERAGE[request.param]), seed=0)
     return phantom, analyze(phantom.study, PARAMS)
 
 
-def test_coverage_variant_runs_and_drops_few(analysed):
-    phantom, result = analysed
+def test_coverage_variant_runs_and_drops_few(analyzed):
+    phantom, result = analyzed
     summary = summary_of(result)
     tracked = int(result.tracks.valid[0].sum())
     assert summary["dropped_control_points"] <= 0.01 * tracked
     assert summary["control_points"] == tracked - summary["dropped_control_points"]
     assert len(result.model.control_idx) == summary["control_points"]
-    # every labelled SA slice keeps its tracked points in the model
+    # every labeled SA slice keeps its tracked points in the model
     kept_planes = set(result.tracks.plane[result.used].tolist())
     assert kept_planes == set(np.unique(result.tracks.plane[result.tracks.valid[0]]).tolist())
 
 
-def test_coverage_variant_in_plane_motion_on_the_observed_region(analysed):
-    """In-plane (short-axis) ES displacement of the model points between the labelled slices.
+def test_coverage_variant_in_plane_motion_on_the_observed_region(analyzed):
+    """In-plane (short-axis) ES displacement of the model points between the labeled slices.
 
     Error median over true motion median; at these small settings the standard
     stack (6 slices from 0.9 mm below the base, 2 LA) gives 0.22 and these
     variants 0.22 to 0.29; a model left at rest gives 1.
     """
-    phantom, result = analysed
+    phantom, result = analyzed
     model, es = result.model, phantom.es_frame
     axis = model.long_axis
     t = model.points @ axis
@@ -112,9 +112,9 @@ def test_coverage_variant_in_plane_motion_on_the_observed_region(analysed):
     assert ratio < 0.35
 
 
-def test_coverage_variant_model_reaches_the_apex(analysed):
-    """The apical cap below the last labelled slice is modelled (before: apex in the last ring)."""
-    phantom, result = analysed
+def test_coverage_variant_model_reaches_the_apex(analyzed):
+    """The apical cap below the last labeled slice is modeled (before: apex in the last ring)."""
+    phantom, result = analyzed
     model, motion = result.model, phantom.motion
     assert np.linalg.norm(model.apex - motion.apex) < 3 * phantom.params.pixel_spacing
     lo = min(p.geometry.origin @ motion.long_axis

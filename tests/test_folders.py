@@ -73,8 +73,8 @@ def _cohort(rec: _Recorder, dest: Path) -> list[str]:
 
 def _demo(rec: _Recorder, dest: Path) -> list[str]:
     scores = {m: {"mean_error_mm": 1.0} for m in METHODS}
-    analysed = (None, {"l1l2": SimpleNamespace(curves=None)}, {"scores": scores, "truth": None})
-    rec.monkeypatch.setattr("sdm_logic.demo._run_variant", rec.compute(analysed))
+    analyzed = (None, {"l1l2": SimpleNamespace(curves=None)}, {"scores": scores, "truth": None})
+    rec.monkeypatch.setattr("sdm_logic.demo._run_variant", rec.compute(analyzed))
     rec.monkeypatch.setattr("sdm_logic.demo.write_result_into", rec.half_write)
     return ["demo", "--out", dest, "--variants", "1"]
 

@@ -4,7 +4,7 @@ Each case runs the command line (``sdm run`` with the analysis replaced by a
 probe, or ``sdm dicom --out``) and must end either in exit code 2 with one
 error line and no output folder, or in a study that is correct: finite
 images, an orthonormal geometry with positive spacing, the myocardium
-labelled, and (for mutations that keep the data) the original arrays.
+labeled, and (for mutations that keep the data) the original arrays.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Tests of sdm_logic.graph: symmetric neighbour graphs against brute-force constructions."""
+"""Tests of sdm_logic.graph: symmetric neighbor graphs against brute-force constructions."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from sdm_logic.graph import build_graph
 
 @pytest.fixture(scope="module")
 def cloud():
-    """A random cloud (no equidistant neighbours), mm."""
+    """A random cloud (no equidistant neighbors), mm."""
     return np.random.default_rng(7).uniform(0, 10, (200, 3))
 
 
@@ -66,7 +66,7 @@ def test_distances_and_weights_are_the_documented_gaussian(cloud):
 def test_laplacian_is_symmetric_with_zero_row_sums_and_one_null_vector(cloud):
     graph = build_graph(cloud, neighbors=6)
     L = _laplacian(graph)
-    np.testing.assert_allclose(L, L.T, atol=0)  # symmetric neighbourhoods (module docstring)
+    np.testing.assert_allclose(L, L.T, atol=0)  # symmetric neighborhoods (module docstring)
     np.testing.assert_allclose(L.sum(axis=1), 0, atol=1e-12)
     eig = np.linalg.eigvalsh(L)
     assert eig[0] > -1e-10  # positive semi-definite
@@ -102,11 +102,11 @@ def test_affine_field_differences_are_exact_along_edges(cloud):
 
 
 def test_lattice_ties_are_broken_by_index_at_any_scale():
-    """On a regular lattice many neighbours are equidistant: the graph takes them in index
+    """On a regular lattice many neighbors are equidistant: the graph takes them in index
     order, so the same lattice in other units gets the same graph."""
     g = np.arange(5.0)
     lattice = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    k = 7  # cuts the 6 face neighbours + 12 edge neighbours tie group
+    k = 7  # cuts the 6 face neighbors + 12 edge neighbors tie group
     graph = build_graph(lattice, neighbors=k)
     d = np.round(cdist(lattice, lattice), 8)
     np.fill_diagonal(d, np.inf)

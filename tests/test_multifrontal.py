@@ -11,7 +11,7 @@ from sdm_logic.solver.multifrontal import NestedDissectionCholesky
 
 
 def block_spd(points: np.ndarray, block: int, seed: int, shift: float = 1e-3) -> sp.csr_matrix:
-    """Random SPD matrix whose blocks couple graph neighbours only: B^T B + shift I."""
+    """Random SPD matrix whose blocks couple graph neighbors only: B^T B + shift I."""
     rng = np.random.default_rng(seed)
     g = build_graph(points, neighbors=8)
     i, j = g.edges.T

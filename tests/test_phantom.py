@@ -298,15 +298,15 @@ def test_files_round_trip_and_match_analytic_geometry(small, tmp_path):
     la, _ = read_stack(paths["la2"], kind="LA", name="LA2")
     read_labels(paths["la2_labels"], la)
     assert np.array_equal(la[0].labels, small.study.planes[-1].labels)
-    # physical positions of the labelled pixels straight from SimpleITK
+    # physical positions of the labeled pixels straight from SimpleITK
     img = sitk.ReadImage(str(paths["sa_labels"]))
     lab = sitk.GetArrayFromImage(img)
     m = small.motion
-    # every pixel centre is labelled as the analytic geometry says, so the label boundary is
+    # every pixel center is labeled as the analytic geometry says, so the label boundary is
     # within half a pixel of the analytic wall boundary along every image row and column
     pts = _sitk_points(img, np.argwhere(np.ones_like(lab, bool))[:, ::-1])
     expect = np.where(m.inside_myocardium(pts), 2, np.where(m.inside_cavity(pts), 3, 0))
-    bad = expect != lab.ravel()  # only centres within float32 rounding of the wall surfaces
+    bad = expect != lab.ravel()  # only centers within float32 rounding of the wall surfaces
     w, _, _ = m.wall_coordinates(pts[bad])
     z = m.to_local(pts[bad])[:, 2] - m.z_base
     assert np.all(np.minimum.reduce([abs(w), abs(w - 1), abs(z)]) < 1e-5)
@@ -596,7 +596,7 @@ def test_scaled_phantom_is_the_same_study_at_another_scale():
     for pa, pb in zip(a.study.planes, b.study.planes, strict=True):
         assert np.allclose(pb.geometry.origin, 10 * pa.geometry.origin, atol=1e-9)
         assert np.allclose(pa.images, pb.images, rtol=0, atol=1e-5)
-        # labels agree except where a pixel centre lies on a wall surface (to rounding)
+        # labels agree except where a pixel center lies on a wall surface (to rounding)
         ij = np.argwhere(pa.labels != pb.labels)[:, ::-1].astype(float)
         w, _, _ = a.motion.wall_coordinates(pa.geometry.index_to_physical(ij))
         assert len(ij) <= 2 and np.all(np.minimum(abs(w), abs(w - 1)) < 1e-9)

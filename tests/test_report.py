@@ -88,10 +88,10 @@ def test_bullseye_layout_matches_segment_definition():
     e0 /= np.linalg.norm(e0)
     e1 = np.cross(-AXIS, e0)
     heights = {3.0: -1.0, 2.0: -4.0, 1.0: -7.0}  # basal, mid, apical ring (inner radius) -> z
-    for seg, r0, centre, _ in _bullseye_wedges():
+    for seg, r0, center, _ in _bullseye_wedges():
         if seg == 17:
             continue
-        th = np.deg2rad(centre - 120.0)
+        th = np.deg2rad(center - 120.0)
         p = 3.0 * (np.cos(th) * e0 + np.sin(th) * e1) + heights[r0] * AXIS
         assert aha_segments(p[None], APEX, BASE, AXIS, rv_insertion=INSERTION)[0] == seg
 

@@ -4,7 +4,7 @@ A human heart is about ten times a mouse heart and beats about eight times
 slower; tagged MRI of it uses about ten times the pixel size and tag spacing.
 :meth:`PhantomParameters.scaled` gives exactly that study (the same image
 arrays), so every default that is not derived from the data (an absolute
-millimetre or second) shows up as a difference between the two analyses.
+millimeter or second) shows up as a difference between the two analyses.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def _lattice(n: int = 7, step: float = 0.25) -> np.ndarray:
 
 
 def test_knn_graph_of_a_lattice_does_not_depend_on_units():
-    """A cubic lattice has 12 equidistant second neighbours: ties must not be broken by rounding."""
+    """A cubic lattice has 12 equidistant second neighbors: ties must not be broken by rounding."""
     pts = _lattice()
     edges = [build_graph(pts * f, neighbors=12).edges for f in (1.0, LENGTH, 0.1)]
     for e in edges[1:]:
@@ -53,7 +53,7 @@ def test_knn_graph_of_a_lattice_does_not_depend_on_units():
 @pytest.mark.parametrize("method", ["ldm", "l1l2"])
 def test_solver_is_scale_equivariant(method, rng):
     """lam is dimensionless: K T and D_c T are both mm (transforms act on coordinates
-    normalised by the RMS radius, graph weights are relative to the median edge), so
+    normalized by the RMS radius, graph weights are relative to the median edge), so
     every length x10 gives positions x10 (and gamma, a tenth of the median edge, x10)."""
     pts = _lattice(6)
     ctrl = rng.choice(len(pts), 60, replace=False)

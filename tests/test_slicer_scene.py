@@ -249,7 +249,7 @@ def test_display_uses_diverging_table(outputs):
     table = out.color_table
     n = table.GetNumberOfColors()
     rgb = np.array([table.GetLookupTable().GetTableValue(k)[:3] for k in range(n)])
-    # vtkLookupTable stores 8-bit colours: equal up to half a quantisation step
+    # vtkLookupTable stores 8-bit colors: equal up to half a quantisation step
     np.testing.assert_allclose(rgb, SDMLib.diverging_rgb(n), atol=0.5 / 255 + 1e-9)
     assert rgb[0, 2] > rgb[0, 0] and rgb[-1, 0] > rgb[-1, 2]  # blue low, red high
     SDMLib.show_component(out.mesh, out.mesh_sequence, table, "Err")
@@ -356,7 +356,7 @@ def phantom():
 
 
 def test_phantom_round_trip_lands_in_the_myocardium(scene, phantom):
-    """Phantom -> scene nodes -> study: the labelled voxels Slicer places in RAS are myocardium."""
+    """Phantom -> scene nodes -> study: the labeled voxels Slicer places in RAS are myocardium."""
     study = phantom.study
     cine = SDMLib.sequence_from_planes(scene, study.sa_planes, study.frame_times, name="SA")
     labels = SDMLib.labelmap_from_planes(scene, study.sa_planes, name="SA labels")

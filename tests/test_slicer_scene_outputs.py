@@ -1,4 +1,4 @@
-"""An analysis in a Slicer scene (slicer-core): colouring, legend, links, re-runs, folders.
+"""An analysis in a Slicer scene (slicer-core): coloring, legend, links, re-runs, folders.
 
 The result is the analytic ``SyntheticResult``; the scene has the node classes
 Slicer's Sequences and Colors modules register.
@@ -67,7 +67,7 @@ def analysis(scene, rng):
 
 
 @pytest.mark.parametrize("component", COMPONENTS)
-def test_colouring_is_by_point_data(scene, analysis, component):
+def test_coloring_is_by_point_data(scene, analysis, component):
     """What the display pipeline hands the renderer is the component's point array."""
     _, out = analysis
     SDMLib.select_component(scene, out.mesh_sequence, component)
@@ -81,7 +81,7 @@ def test_colouring_is_by_point_data(scene, analysis, component):
             numpy_support.vtk_to_numpy(proxy.GetMesh().GetPointData().GetArray(component)))
 
 
-def test_legend_shows_the_mesh_colouring(scene, analysis):
+def test_legend_shows_the_mesh_coloring(scene, analysis):
     _, out = analysis
     legends = scene_nodes(scene, "vtkMRMLColorLegendDisplayNode")
     assert legends == [out.legend]
@@ -181,7 +181,7 @@ def test_one_subject_hierarchy_folder_per_analysis(scene, analysis):
 
 def test_remove_result_leaves_the_scene_as_before(scene, rng):
     cine = _cine(scene, rng)
-    _add(scene, cine, name="first")  # makes the browser, colour table and hierarchy
+    _add(scene, cine, name="first")  # makes the browser, color table and hierarchy
     before = {scene.GetNthNode(k).GetID() for k in range(scene.GetNumberOfNodes())}
     out = _add(scene, cine, name="second")
     SDMLib.remove_result(scene, out.mesh_sequence)
@@ -210,8 +210,8 @@ def test_a_result_loaded_from_disk_gets_its_own_browser_and_goes_away_cleanly(sc
                                result.curves.series("global")[:, 1])
     assert out.chart.GetNumberOfPlotSeriesNodes() == 19
     SDMLib.remove_result(scene, out.mesh_sequence)
-    colour_table = 1  # the shared colour table stays
-    assert scene.GetNumberOfNodes() == before + colour_table + 1  # + the hierarchy node
+    color_table = 1  # the shared color table stays
+    assert scene.GetNumberOfNodes() == before + color_table + 1  # + the hierarchy node
 
 
 def _write_folder(folder: Path, result: SyntheticResult) -> Path:

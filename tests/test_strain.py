@@ -179,7 +179,7 @@ def _twist_interior_error(h: float, n_side: int = 9, kappa: float = 0.05) -> flo
     """Max |E - exact| of a twist over the interior of a lattice block in the wall."""
     apex, axis = np.zeros(3), np.array([0.0, 0, 1])
     X = _lattice(h, n_side, np.array([3.0, 0.0, 4.0]))
-    graph = build_graph(X, radius=1.01 * np.sqrt(3) * h)  # full 26-neighbour stencils
+    graph = build_graph(X, radius=1.01 * np.sqrt(3) * h)  # full 26-neighbor stencils
     F = deformation_gradients(X, twist(X, apex, axis, kappa), graph)
     vals = to_cardiac(green_lagrange(F), cardiac_frame(X, apex, axis))
     rho = np.hypot(X[:, 0], X[:, 1])
@@ -199,7 +199,7 @@ def test_twist_matches_exact_in_interior_with_second_order_convergence():
 
 @pytest.mark.parametrize(("order", "min_ratio"), [(1, 1.8), (2, 3.2)], ids=["linear", "quadratic"])
 def test_twist_on_irregular_cloud_converges(order, min_ratio):
-    """k-NN neighbourhoods of a jittered cloud, surfaces included: first / second order."""
+    """k-NN neighborhoods of a jittered cloud, surfaces included: first / second order."""
     errs = []
     for h in (0.6, 0.3):
         m = make_lv_model(h, seed=1)
@@ -250,13 +250,13 @@ def test_reference_frame_other_than_ed(lv):
     assert np.array_equal(s.segments, compute(lv, pos).segments)  # material labels from ED
 
 
-def test_coplanar_neighbourhood_falls_back_to_two_ring():
-    """A point whose neighbours all lie in one plane still gets the exact affine gradient."""
+def test_coplanar_neighborhood_falls_back_to_two_ring():
+    """A point whose neighbors all lie in one plane still gets the exact affine gradient."""
     rng = np.random.default_rng(3)
     X = rng.uniform(-1, 1, (60, 3))
     X = np.concatenate([X, [[1.3, 1.3, 1.3], [1.5, 1.3, 1.3], [1.3, 1.5, 1.3], [1.5, 1.5, 1.3]]])
     n = len(X)
-    # point 60 is connected only to three neighbours in its plane z = 1.3, which join the cloud
+    # point 60 is connected only to three neighbors in its plane z = 1.3, which join the cloud
     base = build_graph(X[:60], neighbors=8)
     extra = np.array([[60, 61], [60, 62], [60, 63], [61, 0], [62, 1], [63, 2], [61, 3]])
     e = np.concatenate([base.edges, extra, extra[:, ::-1]])

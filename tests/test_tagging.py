@@ -118,7 +118,7 @@ def test_estimate_wavevectors_recovers_the_grid(annulus):
     np.testing.assert_allclose(k, annulus["k"], rtol=0, atol=0.01 * np.hypot(*annulus["k"][0]))
 
 
-def test_gabor_bank_is_centred_on_the_nominal_wavevector():
+def test_gabor_bank_is_centered_on_the_nominal_wavevector():
     bank = gabor_bank(np.array([0.9, 0.1]), n_orientations=3, n_spacings=5)
     assert bank.shape == (15, 2)
     np.testing.assert_allclose(np.median(np.hypot(*bank.T)), np.hypot(0.9, 0.1), rtol=0.05)
@@ -220,9 +220,9 @@ def test_dense_tracks_follow_the_known_motion(annulus, annulus_tracks, annulus_d
                     options=TrackingOptions(dense_sigma=0.1))
 
 
-def _transmural_slope(ed, es, centre):
+def _transmural_slope(ed, es, center):
     """Slope of the radial displacement ``(es - ed) . e_r`` against the ED radius."""
-    r = ed - centre
+    r = ed - center
     radius = np.hypot(*r.T)
     return np.polyfit(radius, np.sum((es - ed) * r, axis=1) / radius, 1)[0]
 
@@ -232,9 +232,9 @@ def test_dense_tracks_keep_the_wall_thickening(annulus, annulus_dense):
     tracks, t_es = annulus_dense, annulus["t_es"]
     dense = (tracks.kind == DENSE) & tracks.valid[t_es]
     ed = tracks.pixels[0, dense]
-    centre = np.array([49.7, 50.4])
-    truth = _transmural_slope(ed, annulus["forward"](ed, t_es), centre)
-    ours = _transmural_slope(ed, tracks.pixels[t_es, dense], centre)
+    center = np.array([49.7, 50.4])
+    truth = _transmural_slope(ed, annulus["forward"](ed, t_es), center)
+    ours = _transmural_slope(ed, tracks.pixels[t_es, dense], center)
     assert truth > 0.1
     assert 0.7 * truth < ours < 1.15 * truth, (ours, truth)
 
@@ -298,10 +298,10 @@ def test_local_gradients_of_an_affine_map():
     cur = ref @ grad.T + [3.0, -1.0]
     nbr = np.argsort(np.linalg.norm(ref[:, None] - ref[None], axis=2), axis=1)[:, :8]
     use = np.ones(nbr.shape, bool)
-    use[:, 5:] = rng.random((40, 3)) < 0.5  # neighbourhoods of unequal size
+    use[:, 5:] = rng.random((40, 3)) < 0.5  # neighborhoods of unequal size
     np.testing.assert_allclose(local_gradients(ref, cur, nbr, use),
                                np.broadcast_to(grad, (40, 2, 2)), atol=1e-9)
-    # a point without neighbours (a sparse dense grid) or with collinear ones: NaN, no error
+    # a point without neighbors (a sparse dense grid) or with collinear ones: NaN, no error
     use[0, 1:] = False
     line = np.column_stack([np.arange(40.0), 2 * np.arange(40.0)])
     assert np.isnan(local_gradients(ref, cur, nbr, use)[0]).all()
@@ -429,9 +429,9 @@ def test_phantom_dense_tracks(phantom):
     assert tracks.valid[1:, dense].mean() > 0.9
     assert np.median(err[ok]) < 0.3 and np.percentile(err[ok], 90) < 1.0
     use = tracks.valid[es, dense] & np.all(np.isfinite(truth[es]), axis=1)
-    centre = np.argwhere(mask)[:, ::-1].mean(axis=0)
-    ours = _transmural_slope(ed[use], tracks.pixels[es, dense][use], centre)
-    true = _transmural_slope(ed[use], truth[es, use], centre)
+    center = np.argwhere(mask)[:, ::-1].mean(axis=0)
+    ours = _transmural_slope(ed[use], tracks.pixels[es, dense][use], center)
+    true = _transmural_slope(ed[use], truth[es, use], center)
     assert abs(ours - true) < 0.05, (ours, true)
 
 

@@ -139,7 +139,7 @@ def small():
 
 
 @pytest.mark.parametrize("factor", [0.03, 0.3, 3.0, 30.0], ids=lambda f: f"gamma_x{f}")
-def test_fista_reaches_the_minimiser_of_fit(small, factor):
+def test_fista_reaches_the_minimizer_of_fit(small, factor):
     """Same positions and Eq. 5 objective as the solver's alternation run to 1e-10."""
     lv, sdm, system, targets = small
     gamma = factor * sdm.default_gamma()
@@ -361,7 +361,7 @@ def test_write_validation(result, tmp_path):
 
 
 def test_cli_validate(result, tmp_path, capsys, monkeypatch):
-    """The CLI passes its options on, refuses a non-empty --out before running, honours --force."""
+    """The CLI passes its options on, refuses a non-empty --out before running, honors --force."""
     import sdm_logic.validation as validation
 
     seen = []

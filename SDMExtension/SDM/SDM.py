@@ -510,7 +510,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
             gamma=None, frameInterval=None, neighbors=12, spacing=None, groupSparsity=False,
             myocardiumLabel=2, bloodPoolLabel=3, tagSpacing="", tagAngles="", component="Ecc",
             name=None, progress=None, replace=None):
-        """Analyse a tagged cine and add the results to the scene.
+        """Analyze a tagged cine and add the results to the scene.
 
         Parameters
         ----------
@@ -533,7 +533,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         frameInterval : float or None
             s between frames when the cine index is not a time.
         neighbors : int
-            Neighbours per point of the meshless graph.
+            Neighbors per point of the meshless graph.
         spacing : float or None
             Model point spacing, mm; None = chosen from the image resolution.
         groupSparsity : bool
@@ -553,8 +553,8 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         Returns
         -------
         SDMLib.SDMOutputs
-            Mesh/endocardium/epicardium sequences (synchronised with the cine's
-            browser) and their displayed proxies, colour table, curves table,
+            Mesh/endocardium/epicardium sequences (synchronized with the cine's
+            browser) and their displayed proxies, color table, curves table,
             peak-strain table and plot chart.
         """
         import SDMLib
@@ -575,7 +575,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
         tags = parse_tag_options(tagSpacing.split() or None, tagAngles.split() or None)
         params = self.parameters(method=method, lam=lam, gamma=gamma, neighbors=neighbors,
                                  spacing=spacing, group=groupSparsity, tags=tags)
-        logging.info("SDM: analysing %s (%d planes, %d frames) with %s", study.name,
+        logging.info("SDM: analyzing %s (%d planes, %d frames) with %s", study.name,
                      len(study.planes), study.n_frames, params)
         result = analyze(study, params=params, progress=progress)
         self.lastSummary = self._summary(result)
@@ -682,7 +682,7 @@ class SDMLogic(ScriptedLoadableModuleLogic):
             sequences.toolBar().setActiveBrowserNode(outputs.browser)
 
     def showComponent(self, meshSequence, component: str) -> None:
-        """Colour the result of ``meshSequence`` by ``component`` and plot its curves."""
+        """Color the result of ``meshSequence`` by ``component`` and plot its curves."""
         import SDMLib
 
         SDMLib.select_component(slicer.mrmlScene, meshSequence, component)

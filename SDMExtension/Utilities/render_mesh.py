@@ -1,7 +1,7 @@
 """Render an SDM strain mesh off-screen as Slicer shows it (README picture).
 
-The mesh is converted to RAS and coloured by one strain component on the
-module's own diverging colour table (``SDMLib.colormap``) with the same
+The mesh is converted to RAS and colored by one strain component on the
+module's own diverging color table (``SDMLib.colormap``) with the same
 symmetric range, seen from anterior like Slicer's default 3D view.
 
 Usage::
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path, help="PNG to write")
     parser.add_argument("--synthetic", action="store_true",
-                        help="render the analytic synthetic LV instead of the analysed phantom")
+                        help="render the analytic synthetic LV instead of the analyzed phantom")
     parser.add_argument("--component", default="Ecc", help="strain component (default Ecc)")
     args = parser.parse_args(argv)
     result, label = _synthetic_result() if args.synthetic else _phantom_result()

@@ -6,10 +6,10 @@ wheel, exactly as ``SDMLogic.run`` builds it (phantom inputs as volume
 sequences and label maps, ``study_from_nodes``, ``sdm_logic.analyze``,
 ``add_result``), the browser is set to end-systole, and then every pixel comes
 from those nodes: the 3D view draws the mesh proxy's display-node output
-(colour table, scalar range and point-data scalars the display node selects)
-with the colour legend node's title and label format, on top of the cine
+(color table, scalar range and point-data scalars the display node selects)
+with the color legend node's title and label format, on top of the cine
 proxy's mid SA slice at the same frame; the plot view draws the chart's plot
-series nodes (their table columns, colours and line widths, the chart's
+series nodes (their table columns, colors and line widths, the chart's
 titles).  VTK renders off-screen, matplotlib lays out the two views.
 
 Usage (in the slicer-core environment, see ``docs/slicer.md`` *Testing*)::
@@ -30,7 +30,7 @@ sys.path.insert(0, str(HERE.parent / "SDM"))
 
 
 def build_scene(component: str = "Ecc"):
-    """The phantom analysed into a slicer-core scene; (scene, outputs, cine, sequences logic)."""
+    """The phantom analyzed into a slicer-core scene; (scene, outputs, cine, sequences logic)."""
     import SDMLib
     import slicer
 
@@ -53,7 +53,7 @@ def build_scene(component: str = "Ecc"):
 
 
 def _slice_actor(volume):
-    """The mid slice of a scalar volume node as a textured plane in RAS (grey, auto window)."""
+    """The mid slice of a scalar volume node as a textured plane in RAS (gray, auto window)."""
     import vtk
     from vtkmodules.util import numpy_support
 
@@ -64,8 +64,8 @@ def _slice_actor(volume):
     plane = vtk.vtkImageData()
     plane.SetDimensions(dims[0], dims[1], 1)
     lo, hi = np.percentile(values, [1, 99])
-    grey = np.clip((values[k] - lo) / max(hi - lo, 1e-9) * 255, 0, 255).astype(np.uint8)
-    plane.GetPointData().SetScalars(numpy_support.numpy_to_vtk(grey.ravel(), deep=True))
+    gray = np.clip((values[k] - lo) / max(hi - lo, 1e-9) * 255, 0, 255).astype(np.uint8)
+    plane.GetPointData().SetScalars(numpy_support.numpy_to_vtk(gray.ravel(), deep=True))
     matrix = vtk.vtkMatrix4x4()
     volume.GetIJKToRASMatrix(matrix)
     shift = vtk.vtkTransform()
@@ -129,7 +129,7 @@ def render_3d(out, cine_proxy, size=(760, 640)) -> np.ndarray:
 
 
 def plot_chart(ax, chart) -> None:
-    """Draw a plot chart node's series (x/y columns of their table, colour, width) on ``ax``."""
+    """Draw a plot chart node's series (x/y columns of their table, color, width) on ``ax``."""
     from vtkmodules.util import numpy_support
 
     for k in range(chart.GetNumberOfPlotSeriesNodes()):
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> None:
     left.set_axis_off()
     left.set_title(f"3D view: {out.mesh.GetName()} at frame {es} (end-systole)")
     plot_chart(right, out.chart)
-    right.axvline(1000 * float(out.curves.GetTable().GetValue(es, 0).ToDouble()), color="grey",
+    right.axvline(1000 * float(out.curves.GetTable().GetValue(es, 0).ToDouble()), color="gray",
                   ls=":")
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)

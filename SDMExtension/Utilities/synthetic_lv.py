@@ -18,7 +18,7 @@ import pyvista as pv
 from sdm_logic import strain as sdm_strain
 from sdm_logic.strain import COMPONENTS
 
-CENTER = np.array([31.0, -22.0, 14.0])  # LPS mm, base centre
+CENTER = np.array([31.0, -22.0, 14.0])  # LPS mm, base center
 _AXIS = np.array([-0.45, 0.55, -0.70])  # LPS, base -> apex
 LONG_AXIS = _AXIS / np.linalg.norm(_AXIS)
 
@@ -32,7 +32,7 @@ def _frame() -> np.ndarray:
 
 
 def _shell(n_theta: int = 24, n_long: int = 10, n_wall: int = 3):
-    """ED points (LPS), wall fraction, angle and normalised depth of a half-ellipsoid shell."""
+    """ED points (LPS), wall fraction, angle and normalized depth of a half-ellipsoid shell."""
     theta = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)
     lat = np.linspace(0.0, 0.45 * np.pi, n_long)  # 0 = base, towards the apex
     wall = np.linspace(0.0, 1.0, n_wall)
@@ -60,7 +60,7 @@ def _cells(shape) -> np.ndarray:
                 v = [idx(w, la, t), idx(w, la, t + 1), idx(w, la + 1, t + 1), idx(w, la + 1, t),
                      idx(w + 1, la, t), idx(w + 1, la, t + 1), idx(w + 1, la + 1, t + 1),
                      idx(w + 1, la + 1, t)]
-                # Kuhn split along the 0-6 diagonal: conforming between neighbouring hexahedra
+                # Kuhn split along the 0-6 diagonal: conforming between neighboring hexahedra
                 for a, b in ((1, 2), (2, 3), (3, 7), (7, 4), (4, 5), (5, 1)):
                     tets.append([v[0], v[a], v[b], v[6]])
     return np.array(tets)

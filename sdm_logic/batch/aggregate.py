@@ -44,7 +44,7 @@ def collect_peaks(out_dir: str | os.PathLike, entries: Sequence[CohortEntry]) ->
 
     Peaks come from each study's ``summary.json`` (``peaks``: the peaks of
     ``result.curves``, :class:`~sdm_logic.strain.StrainCurves`), so studies
-    analysed in earlier runs count too.
+    analyzed in earlier runs count too.
 
     Parameters
     ----------

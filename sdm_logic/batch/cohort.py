@@ -71,7 +71,7 @@ class CohortEntry:
         return (self.sa, self.sa_labels, *self.la, *self.la_labels)
 
     def run_arguments(self) -> list[str]:
-        """The ``sdm run`` arguments that analyse this study alone (without ``--out``)."""
+        """The ``sdm run`` arguments that analyze this study alone (without ``--out``)."""
         args = ["--sa", str(self.sa), "--labels", str(self.sa_labels)]
         if self.la:
             args += ["--la", *map(str, self.la), "--la-labels", *map(str, self.la_labels)]
@@ -128,7 +128,7 @@ def read_cohort(path: str | os.PathLike) -> list[CohortEntry]:
     """Read a cohort table.
 
     Only the table itself is checked here; a missing or unreadable image is
-    an error of that study alone, found when it is analysed.
+    an error of that study alone, found when it is analyzed.
 
     Parameters
     ----------

@@ -79,8 +79,8 @@ class BatchReport:
     Attributes
     ----------
     out_dir : Path
-    analysed : list of str
-        Studies analysed and written in this run.
+    analyzed : list of str
+        Studies analyzed and written in this run.
     skipped : list of str
         Studies whose complete output existed already.
     failures : list of StudyOutcome
@@ -92,7 +92,7 @@ class BatchReport:
     """
 
     out_dir: Path
-    analysed: list[str] = field(default_factory=list)
+    analyzed: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     failures: list[StudyOutcome] = field(default_factory=list)
     seconds: float = 0.0
@@ -129,7 +129,7 @@ def _jsonable_params(params: SDMParameters) -> dict:
 def plan_batch(
     entries: Sequence[CohortEntry], out_dir: str | os.PathLike, params: SDMParameters
 ) -> tuple[list[CohortEntry], list[str]]:
-    """Split a cohort into studies to analyse and studies already complete.
+    """Split a cohort into studies to analyze and studies already complete.
 
     Returns
     -------
@@ -169,7 +169,7 @@ def _one_line(exc: BaseException, limit: int = 400) -> str:
 def analyze_entry(
     entry: CohortEntry, params: SDMParameters, dest: str | os.PathLike
 ) -> StudyOutcome:
-    """Read, analyse and write one study (the task that runs on a worker).
+    """Read, analyze and write one study (the task that runs on a worker).
 
     Any exception of the study is caught and returned as a failed
     :class:`StudyOutcome`, so one bad study never stops the cohort.
@@ -294,7 +294,7 @@ def run_batch(
     timeout: float = 10.0,
     progress: bool = False,
 ) -> BatchReport:
-    """Analyse every study of a cohort on ``dask.distributed`` and aggregate the peaks.
+    """Analyze every study of a cohort on ``dask.distributed`` and aggregate the peaks.
 
     Parameters
     ----------
@@ -351,7 +351,7 @@ def run_batch(
     failures = sorted((o for o in outcomes if not o.ok), key=lambda o: order[o.study])
     report = BatchReport(
         out_dir=out,
-        analysed=sorted((o.study for o in outcomes if o.ok), key=order.__getitem__),
+        analyzed=sorted((o.study for o in outcomes if o.ok), key=order.__getitem__),
         skipped=skipped,
         failures=failures,
     )

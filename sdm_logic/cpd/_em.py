@@ -15,7 +15,7 @@ from .transforms import CPDResult
 
 _EXP_MAX = 700.0  # exp() overflows float64 beyond ~709
 _CUTOFF = 37.0  # exp(-37) < 1e-16: pairs beyond sqrt(2 sigma2 * _CUTOFF) are negligible
-_SPARSE_RADIUS = 0.3  # use the sparse E-step below this cut-off radius (normalised units)
+_SPARSE_RADIUS = 0.3  # use the sparse E-step below this cut-off radius (normalized units)
 
 
 @dataclass
@@ -38,12 +38,12 @@ class _Problem:
             raise InputError(
                 f"X and Y must have the same dimension, got {X.shape[1]} and {Y.shape[1]}"
             )
-        # work in coordinates centred on X, scaled to unit RMS radius of X
+        # work in coordinates centered on X, scaled to unit RMS radius of X
         self.Y_raw = Y
-        self.centre = X.mean(axis=0)
-        self.unit = float(np.sqrt(np.mean(np.sum((X - self.centre) ** 2, axis=1)))) or 1.0
-        self.X = (X - self.centre) / self.unit
-        self.Y = (Y - self.centre) / self.unit
+        self.center = X.mean(axis=0)
+        self.unit = float(np.sqrt(np.mean(np.sum((X - self.center) ** 2, axis=1)))) or 1.0
+        self.X = (X - self.center) / self.unit
+        self.Y = (Y - self.center) / self.unit
         if not 0.0 <= w < 1.0:
             raise ParameterError(f"w (outlier weight) must be in [0, 1), got {w}")
         self.w = float(w)
@@ -158,12 +158,12 @@ def _converged(obj: list[float], sigma2: float, tol: float, sigma2_min: float) -
 
 
 def _sigma2_floor(prob: _Problem, sigma2_min: float | None) -> float:
-    """Variance floor in normalised units (default 1e-14 of the unit RMS radius squared)."""
+    """Variance floor in normalized units (default 1e-14 of the unit RMS radius squared)."""
     return 1e-14 if sigma2_min is None else float(sigma2_min) / prob.unit**2
 
 
 def _initial_sigma2(prob: _Problem, sigma2: float | None) -> float:
-    """Initial variance in normalised units."""
+    """Initial variance in normalized units."""
     if sigma2 is None:
         return prob.initial_sigma2(prob.Y)
     return check_positive(sigma2, "sigma2") / prob.unit**2
@@ -172,7 +172,7 @@ def _initial_sigma2(prob: _Problem, sigma2: float | None) -> float:
 def _em_linear(prob: _Problem, mstep, to_raw, sigma2, max_iter, tol, sigma2_min):
     """EM loop of the rigid and affine variants.
 
-    ``mstep(post)`` returns ``(transform, sigma2)`` in normalised coordinates;
+    ``mstep(post)`` returns ``(transform, sigma2)`` in normalized coordinates;
     ``to_raw(transform)`` expresses a transform in the input coordinates.
     """
     _check_iter(max_iter, tol)
@@ -196,10 +196,10 @@ def _em_linear(prob: _Problem, mstep, to_raw, sigma2, max_iter, tol, sigma2_min)
     return CPDResult(raw, raw(prob.Y_raw), s2 * prob.unit**2, len(obj), converged, np.asarray(obj))
 
 
-def _centred_moments(prob: _Problem, post: _Posterior):
+def _centered_moments(prob: _Problem, post: _Posterior):
     mu_x = prob.X.T @ post.Pt1 / post.Np
     mu_y = prob.Y.T @ post.P1 / post.Np
-    A = post.PX.T @ prob.Y - post.Np * np.outer(mu_x, mu_y)  # X^T P^T Y, centred
+    A = post.PX.T @ prob.Y - post.Np * np.outer(mu_x, mu_y)  # X^T P^T Y, centered
     Syy = (prob.Y * post.P1[:, None]).T @ prob.Y - post.Np * np.outer(mu_y, mu_y)
     xx = float(post.Pt1 @ np.einsum("nd,nd->n", prob.X, prob.X) - post.Np * mu_x @ mu_x)
     return mu_x, mu_y, A, Syy, xx

@@ -10,7 +10,7 @@ from scipy.spatial.distance import cdist
 from .._checks import check_positive
 from ..errors import InputError
 from ._em import (
-    _centred_moments,
+    _centered_moments,
     _check_iter,
     _converged,
     _em_linear,
@@ -73,7 +73,7 @@ def register_rigid(
     prob = _Problem(X, Y, w, x_labels, y_labels)
 
     def mstep(post: _Posterior):
-        mu_x, mu_y, A, Syy, xx = _centred_moments(prob, post)
+        mu_x, mu_y, A, Syy, xx = _centered_moments(prob, post)
         U, _, Vt = np.linalg.svd(A)
         C = np.eye(prob.D)
         C[-1, -1] = np.linalg.det(U @ Vt)
@@ -85,7 +85,7 @@ def register_rigid(
         return RigidTransform(R=R, s=s, t=t), s2
 
     def to_raw(tr: RigidTransform) -> RigidTransform:
-        t = prob.centre + prob.unit * tr.t - tr.s * tr.R @ prob.centre
+        t = prob.center + prob.unit * tr.t - tr.s * tr.R @ prob.center
         return RigidTransform(R=tr.R, s=tr.s, t=t)
 
     return _em_linear(prob, mstep, to_raw, sigma2, max_iter, tol, sigma2_min)
@@ -119,14 +119,14 @@ def register_affine(
     prob = _Problem(X, Y, w, x_labels, y_labels)
 
     def mstep(post: _Posterior):
-        mu_x, mu_y, A, Syy, xx = _centred_moments(prob, post)
+        mu_x, mu_y, A, Syy, xx = _centered_moments(prob, post)
         B = np.linalg.solve(Syy.T, A.T).T  # A Syy^-1
         t = mu_x - B @ mu_y
         s2 = (xx - float(np.trace(A @ B.T))) / (post.Np * prob.D)
         return AffineTransform(B=B, t=t), s2
 
     def to_raw(tr: AffineTransform) -> AffineTransform:
-        return AffineTransform(B=tr.B, t=prob.centre + prob.unit * tr.t - tr.B @ prob.centre)
+        return AffineTransform(B=tr.B, t=prob.center + prob.unit * tr.t - tr.B @ prob.center)
 
     return _em_linear(prob, mstep, to_raw, sigma2, max_iter, tol, sigma2_min)
 
@@ -175,8 +175,8 @@ def register_nonrigid(
     """Non-rigid (coherent) CPD registration of ``Y`` onto ``X``.
 
     The displacement field is ``v(z) = sum_m G(z, y_m) W_m`` with a Gaussian
-    kernel of width ``beta``, regularised by ``lam/2 tr(W^T G W)`` (motion
-    coherence), in the normalised coordinates of the module docstring, so
+    kernel of width ``beta``, regularized by ``lam/2 tr(W^T G W)`` (motion
+    coherence), in the normalized coordinates of the module docstring, so
     ``lam`` is dimensionless as in [1]_.
 
     Parameters

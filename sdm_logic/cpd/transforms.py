@@ -60,7 +60,7 @@ class NonrigidTransform:
     Attributes
     ----------
     centers : ndarray of shape (M, D)
-        Kernel centres: the moving points before registration.
+        Kernel centers: the moving points before registration.
     weights : ndarray of shape (M, D)
         Kernel weights ``W``, in the units of the points.
     beta : float

@@ -25,7 +25,7 @@ chooses any other set.  The LA views are the tagged LA series, one view per
 slice.  Pixel values are the stored values through the modality rescale
 (``RescaleSlope``/``RescaleIntercept``, per frame for multi-frame objects).
 
-Coordinates: ``ImagePositionPatient`` is the LPS centre of the first pixel,
+Coordinates: ``ImagePositionPatient`` is the LPS center of the first pixel,
 ``ImageOrientationPatient`` the row direction (along increasing column index
 ``i``) then the column direction (along ``j``), ``PixelSpacing`` the spacing
 between rows then between columns, i.e. ``(spacing_j, spacing_i)``.

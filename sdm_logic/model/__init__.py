@@ -1,10 +1,10 @@
 """Meshless LV volume model from sparse ED contours (template + coherent point drift).
 
 Component 3 of the paper's system (Yu et al. 2013, Sec. 2.3): ED contours of
-every labelled plane (:mod:`.contours`) are fitted by a standard LV template
+every labeled plane (:mod:`.contours`) are fitted by a standard LV template
 (:mod:`.template`) with coarse-to-fine coherent point drift (:mod:`.fit`), and
 the fitted wall is filled with an evenly spaced point cloud, the control points,
-a neighbour graph and tetrahedra (:mod:`.cloud`, :mod:`.build`);
+a neighbor graph and tetrahedra (:mod:`.cloud`, :mod:`.build`);
 :func:`render_model` draws the figure of ``docs/model.md``.
 """
 

@@ -39,7 +39,7 @@ class MeshlessModel:
     control_idx : ndarray of shape (m,), int
         Rows of ``points`` holding the given control points, in their order.
     graph : NeighborGraph
-        Symmetric neighbour graph of ``points``.
+        Symmetric neighbor graph of ``points``.
     cells : ndarray of shape (c, 4), int
         Tetrahedra covering the myocardium (VTK_TETRA, positive volume).
     endo, epi : pyvista.PolyData
@@ -47,7 +47,7 @@ class MeshlessModel:
     apex : ndarray of shape (3,)
         Epicardial apex, mm.
     base_center : ndarray of shape (3,)
-        Centre of the base plane on the long axis, mm.
+        Center of the base plane on the long axis, mm.
     long_axis : ndarray of shape (3,)
         Unit vector apex -> base.
     spacing : float
@@ -58,7 +58,7 @@ class MeshlessModel:
         Per CPD stage ``(sigma2 mm^2, iterations, converged)``.
     dropped_controls : ndarray of shape (m_given,), bool
         Given control points left out, beyond the model's myocardium (more
-        than two spacings from the fitted wall and from every labelled
+        than two spacings from the fitted wall and from every labeled
         myocardium pixel); ``control_idx`` holds the others.
     """
 
@@ -125,7 +125,7 @@ def build_model(
     spacing : float, optional
         Target point spacing, mm; default 2.5 in-plane pixels.
     neighbors : int, default 12
-        ``k`` of the neighbour graph.
+        ``k`` of the neighbor graph.
     inset : float, default 0.35
         Lattice points keep ``inset * spacing`` from the fitted surfaces and the base.
     smooth : float, default 0.7
@@ -196,7 +196,7 @@ def build_model(
     step = progress or (lambda fraction: None)
 
     def seen(points: np.ndarray) -> np.ndarray:
-        return contours.labelled_myocardium(points, reach=spacing)
+        return contours.labeled_myocardium(points, reach=spacing)
 
     lattice = lattice_points(fit, spacing, inset, max_points=MAX_POINTS, seen=seen)
     step(0.92)

@@ -5,7 +5,7 @@ Points form a cubic lattice of side ``spacing`` aligned with the cardiac frame
 inside the fitted wall by at least ``inset * spacing`` from both surfaces and
 below the base plane by as much, a margin against surface errors that would
 otherwise put boundary points outside the true wall.  It is also kept when a
-labelled plane sees myocardium there (``seen``): the fitted surfaces interpolate
+labeled plane sees myocardium there (``seen``): the fitted surfaces interpolate
 between sparse slices and may miss part of the wall a slice shows (a ring the
 fit folds onto, an apical slice cutting the wall obliquely), and the labels are
 the data.
@@ -67,7 +67,7 @@ def wall_depth(fit: SurfaceFit, points: np.ndarray) -> np.ndarray:
 
 
 Seen = Callable[[np.ndarray], np.ndarray]
-"""``seen(points (k, 3) mm) -> (k,) bool``: points in myocardium a labelled plane shows."""
+"""``seen(points (k, 3) mm) -> (k,) bool``: points in myocardium a labeled plane shows."""
 
 
 def _kept(fit: SurfaceFit, pts: np.ndarray, depth: float, seen: Seen | None) -> np.ndarray:
@@ -129,7 +129,7 @@ def lattice_points(
 
 
 def _without_sheets(pts: np.ndarray, spacing: float) -> np.ndarray:
-    """Remove lattice points whose neighbours within two spacings all lie in one plane.
+    """Remove lattice points whose neighbors within two spacings all lie in one plane.
 
     A wall thinner than the lattice (where the fitted surfaces fold between
     sparse slices) leaves such one-layer sheets; they hold no volume, and no

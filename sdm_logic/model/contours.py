@@ -1,10 +1,10 @@
 """Endocardial and epicardial contour points from the ED label maps of a study.
 
-Each labelled plane gives two closed iso-contours, found with sub-pixel marching
+Each labeled plane gives two closed iso-contours, found with sub-pixel marching
 squares (``skimage.measure.find_contours``) on a lightly smoothed indicator
 image: the *endocardium* is the boundary of the blood pool, the *epicardium* the
 outer boundary of myocardium plus blood pool.  Pixel positions ``(i, j)`` are
-mapped to millimetres (LPS) with :meth:`PlaneGeometry.index_to_physical`.
+mapped to millimeters (LPS) with :meth:`PlaneGeometry.index_to_physical`.
 
 Short-axis planes give rings.  Long-axis planes give U-shaped profiles that close
 the apex; their straight edge across the open base (where the labels stop) is no
@@ -59,8 +59,8 @@ class Contours:
     pixel_spacing: float
     myocardium: tuple[np.ndarray, ...] = ()
 
-    def labelled_myocardium(self, points: np.ndarray, reach: float) -> np.ndarray:
-        """Which points lie in the myocardium seen by a labelled plane.
+    def labeled_myocardium(self, points: np.ndarray, reach: float) -> np.ndarray:
+        """Which points lie in the myocardium seen by a labeled plane.
 
         A point is seen when it lies within ``reach`` of a plane (and within its
         slab, half the slice thickness) and its projection falls on a pixel of
@@ -179,7 +179,7 @@ def estimate_long_axis(
 def extract_contours(
     study: CineStudy, *, smooth: float = 0.7, base_angle: float = 45.0
 ) -> Contours:
-    """Endo- and epicardial contour points of every labelled plane.
+    """Endo- and epicardial contour points of every labeled plane.
 
     Parameters
     ----------
@@ -205,17 +205,17 @@ def extract_contours(
     GeometryError
         A label map does not match its image grid, or apex and base cannot be told apart.
     """
-    labelled = [p for p in study.planes if p.labels is not None]
-    if not labelled:
+    labeled = [p for p in study.planes if p.labels is not None]
+    if not labeled:
         raise InputError(
             f"study {study.name}: no plane has an ED label map; attach labels "
             "(imageio.read_labels) before building the model"
         )
-    maps = [_check_plane_labels(p) for p in labelled]
+    maps = [_check_plane_labels(p) for p in labeled]
     if not any(np.any(m != 0) for m in maps):
         raise InputError(f"study {study.name}: the ED label maps are empty (all zero)")
     myo_lab, bp_lab = study.myocardium_label, study.blood_pool_label
-    used = [(p, m) for p, m in zip(labelled, maps, strict=True) if np.any(m == myo_lab)]
+    used = [(p, m) for p, m in zip(labeled, maps, strict=True) if np.any(m == myo_lab)]
     if not used:
         found = sorted(set(np.unique(np.concatenate([m.ravel() for m in maps]))) - {0})
         raise InputError(
@@ -225,7 +225,7 @@ def extract_contours(
     if len(used) < 2:
         raise InputError(
             f"study {study.name}: only one plane ({used[0][0].name}) has myocardium labels; "
-            "a 3D model needs at least two labelled planes (SA slices and/or LA planes)"
+            "a 3D model needs at least two labeled planes (SA slices and/or LA planes)"
         )
     endo, epi, sa_normals, rings = [], [], [], []
     for k, (p, lab) in enumerate(used):

@@ -17,7 +17,7 @@ components would otherwise be pulled into the data, folding the surface onto
 the slice rings) and carried by the registration.  The non-rigid displacement
 of points other than the mixture centroids is the kernel-weighted mean of the
 centroids' displacements: the Gaussian-kernel expansion itself, solved with
-the small regularisation of a converged fit, oscillates away from its centres.
+the small regularization of a converged fit, oscillates away from its centers.
 
 Endo- and epicardium are registered jointly: one transformation moves both
 template surfaces, and labels restrict endocardial template points to
@@ -136,7 +136,7 @@ def fit_surfaces(
     t_epi = contours.epi @ axis
     t_all = np.concatenate([contours.endo @ axis, t_epi])
     origin = contours.epi.mean(axis=0)
-    origin = origin - (origin @ axis) * axis  # the axis line, parametrised by x @ axis
+    origin = origin - (origin @ axis) * axis  # the axis line, parametrized by x @ axis
     radial = contours.epi - origin - np.outer(t_epi, axis)
     radius = float(np.percentile(np.linalg.norm(radial, axis=1), 90))
     t_base = float(t_all.max())
@@ -152,7 +152,7 @@ def fit_surfaces(
         return origin + local @ E.T
 
     def point_sets(subdivisions: int, spacing: float) -> dict:
-        """Template points (moved by ``init``) and thinned data, labelled 0 endo / 1 epi.
+        """Template points (moved by ``init``) and thinned data, labeled 0 endo / 1 epi.
 
         Template points more than ``spacing`` beyond the most apical data are left out.
         """
@@ -246,14 +246,14 @@ def _apical_extent(
     return t_low - s_z * (z_low - template.apex[2]), s_z
 
 
-def _carried(centres: np.ndarray, moves: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Displacements ``(k, 3)`` of points: Gaussian-weighted mean of the centres' ``moves``.
+def _carried(centers: np.ndarray, moves: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Displacements ``(k, 3)`` of points: Gaussian-weighted mean of the centers' ``moves``.
 
-    The kernel width is the median distance of a centre to its nearest other
-    centre; far from every centre the nearest centres' displacement is kept.
+    The kernel width is the median distance of a center to its nearest other
+    center; far from every center the nearest centers' displacement is kept.
     """
-    h = float(np.median(cKDTree(centres).query(centres, k=2)[0][:, 1]))
-    d2 = cdist(points, centres, "sqeuclidean")
+    h = float(np.median(cKDTree(centers).query(centers, k=2)[0][:, 1]))
+    d2 = cdist(points, centers, "sqeuclidean")
     g = np.exp(-(d2 - d2.min(axis=1, keepdims=True)) / (2 * h**2))
     return (g @ moves) / g.sum(axis=1, keepdims=True)
 

@@ -18,7 +18,7 @@ def render_model(
 
     Left: the fitted epicardium (translucent) and endocardium with the
     endocardial (red) and epicardial (blue) contour points.  Right: a slab of
-    the model points (grey) and control points (orange) through the long axis,
+    the model points (gray) and control points (orange) through the long axis,
     over the far half of the fitted epicardium.
 
     Parameters
@@ -85,9 +85,9 @@ def render_model(
 
 def _view(model: MeshlessModel) -> list:
     """Oblique view: long axis vertical on screen, base up."""
-    centre = 0.5 * (model.apex + model.base_center)
+    center = 0.5 * (model.apex + model.base_center)
     length = float(np.linalg.norm(model.base_center - model.apex))
     side = np.cross(model.long_axis, np.eye(3)[np.argmin(np.abs(model.long_axis))])
     side /= np.linalg.norm(side)
-    eye = centre + 3.2 * length * (0.85 * side + 0.35 * np.cross(model.long_axis, side))
-    return [tuple(eye), tuple(centre), tuple(model.long_axis)]
+    eye = center + 3.2 * length * (0.85 * side + 0.35 * np.cross(model.long_axis, side))
+    return [tuple(eye), tuple(center), tuple(model.long_axis)]

@@ -3,7 +3,7 @@
 The paper registers "a standard LV surface model" to the contours; SDM
 generates its template analytically.  In the template frame (dimensionless,
 epicardial equatorial radius 1, ``z`` along the long axis from apex to base,
-origin at the centre of the spheroids):
+origin at the center of the spheroids):
 
 * epicardium: spheroid with semi-axes ``(1, 1, 2.0)``, apex at ``z = -2.0``;
 * endocardium: spheroid with semi-axes ``(0.64, 0.64, 1.75)``: lateral wall

@@ -20,7 +20,7 @@ API
 - ``ph.study`` - :class:`~sdm_logic.imageio.CineStudy`: SA planes ``SA0..`` base
   to apex, then ``LA1..LAm`` at ``la_angles_deg`` about the long axis
   (default ``LA1`` 4-chamber and ``LA2``); ED labels (2 myocardium,
-  3 blood pool: a pixel takes the label of its centre on the slice centre);
+  3 blood pool: a pixel takes the label of its center on the slice center);
   ``rv_insertion`` (anterior RV insertion on the mid-ventricular epicardium).
 - ``ph.motion`` - :class:`LVMotion`: ``forward(X, frame)``, ``inverse(x, frame)``,
   ``displacement``, ``trajectories(X) -> (F, n, 3)``,

@@ -1,6 +1,6 @@
 """Imaging planes, SPAMM tag patterns and tagged-MRI image formation.
 
-Signal model per material sample (normalised so untagged myocardium = 1).
+Signal model per material sample (normalized so untagged myocardium = 1).
 Each plane carries one (stripes) or two orthogonal (grid) tag sets applied at
 ED, with unit in-plane normals ``n_k`` and the tag phase
 ``phi_k = 2 pi n_k . (X - origin) / tag_spacing`` (dark tag lines at
@@ -142,7 +142,7 @@ def plane_geometries(
         origin = center - 0.5 * sp * ((cols - 1) * i + (rows - 1) * j)
         geo = PlaneGeometry(origin, direction, (sp, sp), p.sa_thickness)
         out.append((geo, "SA", f"SA{k}"))
-    septum = np.deg2rad(-60.0)  # septal centre: 60 deg from the insertion, away from the free wall
+    septum = np.deg2rad(-60.0)  # septal center: 60 deg from the insertion, away from the free wall
     for k, view in enumerate(p.la_view_angles, start=1):
         ang = septum + np.deg2rad(view)
         i = np.cos(ang) * ex + np.sin(ang) * ey
@@ -180,15 +180,15 @@ def tag_pattern(
     return TagPattern(dirs, np.asarray(params.heart_center, float), spacing, params.tag_model)
 
 
-def _pixel_centres(geometry: PlaneGeometry, shape: tuple[int, int]) -> np.ndarray:
+def _pixel_centers(geometry: PlaneGeometry, shape: tuple[int, int]) -> np.ndarray:
     rows, cols = shape
     jj, ii = np.mgrid[0:rows, 0:cols]
     return geometry.index_to_physical(np.stack([ii, jj], axis=-1).astype(float))
 
 
 def ed_labels(motion: LVMotion, geometry: PlaneGeometry, shape: tuple[int, int]) -> np.ndarray:
-    """ED label map ``(rows, cols)``: a pixel is labelled by its centre on the slice centre."""
-    c = _pixel_centres(geometry, shape)
+    """ED label map ``(rows, cols)``: a pixel is labeled by its center on the slice center."""
+    c = _pixel_centers(geometry, shape)
     lab = np.zeros(shape, np.int16)
     lab[motion.inside_cavity(c)] = BLOOD_POOL
     lab[motion.inside_myocardium(c)] = MYOCARDIUM
@@ -203,8 +203,8 @@ def _samples(params: PhantomParameters, geometry: PlaneGeometry) -> np.ndarray:
     inplane = (np.stack([oi.ravel(), oj.ravel()], -1) * geometry.spacing) @ geometry.basis.T
     through = ((np.arange(ns) + 0.5) / ns - 0.5) * geometry.thickness
     offsets = (inplane[:, None, :] + through[None, :, None] * geometry.normal).reshape(-1, 3)
-    centres = _pixel_centres(geometry, params.image_size).reshape(-1, 1, 3)
-    return centres + offsets
+    centers = _pixel_centers(geometry, params.image_size).reshape(-1, 1, 3)
+    return centers + offsets
 
 
 def _envelope_distance(motion: LVMotion, X: np.ndarray) -> np.ndarray:

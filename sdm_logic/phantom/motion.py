@@ -1,6 +1,6 @@
 """Analytic, smooth and invertible motion of a thick-walled prolate LV.
 
-Reference (ED) geometry: in a local frame (origin at the centre of the
+Reference (ED) geometry: in a local frame (origin at the center of the
 spheroids, ``z`` along the long axis toward the base) the wall lies between two
 confocal prolate spheroids with focal distance ``d``,
 
@@ -111,13 +111,13 @@ class LVMotion:
     frame_times : ndarray of shape (F,)
         Frame times, s (frame 0 = ED).
     apex, base_center : ndarray of shape (3,)
-        ED epicardial apex and centre of the base plane, mm LPS.
+        ED epicardial apex and center of the base plane, mm LPS.
     long_axis : ndarray of shape (3,)
         Unit vector apex -> base.
     rotation : ndarray of shape (3, 3)
         Columns: local x (toward the anterior RV insertion), y, z (long axis).
     origin : ndarray of shape (3,)
-        Centre of the prolate spheroids, mm LPS.
+        Center of the prolate spheroids, mm LPS.
     """
 
     def __init__(self, params: PhantomParameters) -> None:

@@ -48,7 +48,7 @@ class PhantomParameters:
         ``wall_thickness`` equatorial wall; ``apex_wall_thickness`` wall at the
         apex; ``long_axis_length`` epicardial apex to base plane.
     Orientation (LPS)
-        ``heart_center`` midpoint of apex and base centre; ``long_axis``
+        ``heart_center`` midpoint of apex and base center; ``long_axis``
         direction apex -> base; the anterior direction is the LPS anterior
         (-y) projected perpendicular to the long axis and the anterior RV
         insertion lies ``rv_insertion_deg`` from it toward the septum.
@@ -64,7 +64,7 @@ class PhantomParameters:
     Infarct (off by default)
         ``infarct`` switch; ``infarct_severity`` fraction of active
         contraction lost in the core (1 = none left); the territory is
-        centred ``infarct_center_deg`` from the anterior RV insertion toward
+        centered ``infarct_center_deg`` from the anterior RV insertion toward
         the free wall (60 = anterior/anterolateral boundary) with half-width
         ``infarct_halfwidth_deg``, between ``infarct_lower`` and
         ``infarct_upper`` (fractions of the long axis from the apex, at

@@ -112,11 +112,11 @@ class Phantom:
     ) -> np.ndarray:
         """Where tag points of a plane appear in that plane at ``frame``.
 
-        Definition: the tag point seen at pixel ``ij_ed`` on the slice centre
+        Definition: the tag point seen at pixel ``ij_ed`` on the slice center
         at ED carries two tag phases; at ``frame`` the material with this pair
         of phases forms a curve (the intersection of the two deformed tag
         surfaces), and the apparent position is where that curve crosses the
-        centre of the same (fixed) imaging plane.  For SA planes this is not
+        center of the same (fixed) imaging plane.  For SA planes this is not
         the material point itself, which moves through the plane; it is what
         tag tracking can see.  Grid-tagged planes only (:class:`InputError`
         for stripes, whose single phase does not fix an in-plane point).

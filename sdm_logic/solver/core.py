@@ -13,7 +13,7 @@ from ..errors import InputError, ObservabilityError
 from ..graph import NeighborGraph, build_graph
 from .iterations import Solution, solve_l1, solve_l1l2, solve_ldm
 from .multifrontal import limited_blas
-from .system import NormalSystem, build_K, normalise
+from .system import NormalSystem, build_K, normalize
 
 __all__ = ["Method", "Fit", "SparseDeformableModel", "METHODS"]
 
@@ -69,7 +69,7 @@ class SparseDeformableModel:
     """Meshless sparse deformable model of Yu et al. (IPMI 2013).
 
     Each point carries an affine transform; the internal energy ``||K T||^2``
-    (Eq. 1-2) keeps neighbouring transforms alike and the external energy pulls
+    (Eq. 1-2) keeps neighboring transforms alike and the external energy pulls
     control points to their observed targets with an L2 (LDM, Eq. 3), L1
     (Eq. 4) or L2 + sparse-outlier (Eq. 5) penalty.
 
@@ -78,12 +78,12 @@ class SparseDeformableModel:
     points : ndarray of shape (n, 3)
         Reference (undeformed) positions, mm.
     neighbors : int, default 12
-        ``k`` of the symmetrised k-NN neighbourhoods (ignored with ``graph``
+        ``k`` of the symmetrised k-NN neighborhoods (ignored with ``graph``
         or ``radius``).
     radius : float, optional
-        Radius neighbourhoods instead of k-NN, mm.
+        Radius neighborhoods instead of k-NN, mm.
     graph : NeighborGraph, optional
-        A ready neighbour graph over ``points``.
+        A ready neighbor graph over ``points``.
     ridge : float, default 1e-11
         Ridge toward the identity transforms, relative to the mean diagonal of
         the normal matrix.
@@ -114,7 +114,7 @@ class SparseDeformableModel:
             )
         self.graph = graph
         self.ridge = check_nonnegative(ridge, "ridge")
-        self._vh, _, _ = normalise(self.points)
+        self._vh, _, _ = normalize(self.points)
         self.K = build_K(self._vh, graph)
 
     @property
@@ -123,7 +123,7 @@ class SparseDeformableModel:
         return len(self.points)
 
     def default_gamma(self) -> float:
-        """One tenth of the median neighbour distance, mm (paper, Sec. 3.1)."""
+        """One tenth of the median neighbor distance, mm (paper, Sec. 3.1)."""
         return 0.1 * self.graph.median_distance
 
     def system(
@@ -180,7 +180,7 @@ class SparseDeformableModel:
             Stiffness weight ``lambda`` of the external energy (> 0).
         gamma : float, optional
             Sparsity weight of Eq. 5 (mm, >= 0); default one tenth of the median
-            neighbour distance.  Only for ``l1l2``.
+            neighbor distance.  Only for ``l1l2``.
         basis : ndarray of shape (m, 3, k), optional
             Orthonormal observed directions per control point, ``k`` <= 3;
             all-zero columns are padding (e.g. a tag-line point seen along one
@@ -333,7 +333,7 @@ class SparseDeformableModel:
         if np.any(np.abs(norms[~used]) > 1e-12) or not np.allclose(gram, expect, atol=1e-6):
             raise InputError(
                 "basis must hold orthonormal direction vectors per control point (zero "
-                "columns allowed as padding); orthonormalise it, e.g. with np.linalg.qr"
+                "columns allowed as padding); orthonormalize it, e.g. with np.linalg.qr"
             )
         if np.any(~used.any(axis=1)):
             raise InputError("basis: every control point needs at least one observed direction")

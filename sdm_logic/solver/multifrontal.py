@@ -1,7 +1,7 @@
 """Sparse Cholesky by geometric nested dissection and dense multifrontal elimination.
 
-The normal matrix of the model couples the 4 x 4 blocks of neighbouring points
-only, so its graph is the point neighbour graph, and the points have
+The normal matrix of the model couples the 4 x 4 blocks of neighboring points
+only, so its graph is the point neighbor graph, and the points have
 coordinates.  Recursive plane cuts give a nested-dissection ordering directly:
 of a few candidate cuts of a point set along its principal axes, take the one
 through the fewest graph edges, make a vertex separator of it by a minimum
@@ -211,7 +211,7 @@ class NestedDissectionCholesky:
     ----------
     A : sparse matrix of shape (b n, b n)
         Symmetric positive definite; unknowns ``b i .. b i + b - 1`` belong to
-        point ``i`` and blocks couple neighbouring points only.
+        point ``i`` and blocks couple neighboring points only.
     coords : ndarray of shape (n, 3)
         Point positions (any unit) used for the dissection.
     block : int, default 4

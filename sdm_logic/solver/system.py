@@ -3,8 +3,8 @@
 Unknowns are the per-point affine transforms ``T`` of shape ``(4n, 3)``
 (Sec. 2 of the paper); the three output coordinates share the normal matrix
 ``A = K^T K + lam D_c^T D_c`` of size ``4n``, which is factorized **once** per
-control set and ``lam``.  Homogeneous coordinates are taken in *normalised*
-coordinates ``((x - c) / s, 1)``: a reparametrisation of ``T`` that leaves
+control set and ``lam``.  Homogeneous coordinates are taken in *normalized*
+coordinates ``((x - c) / s, 1)``: a reparametrization of ``T`` that leaves
 ``K T`` and ``D T`` (every energy and deformed position) unchanged and cuts the
 condition number of ``A`` by orders of magnitude
 (``benchmarks/README.md``, *Solver conditioning*).
@@ -20,7 +20,7 @@ directions ``B``, unseen along their complement ``N``) are exact without a
 larger system: ``||B^T (x - y)||^2 = min_w ||x - (B B^T y + N w)||^2``, so the
 unseen components ``w`` are extra unknowns of a full-observation problem.
 Eliminating ``T`` leaves the quadratic ``lam u^T (I - H) u`` in
-``u = B s + N w`` (``H = G_c`` per coordinate), minimised in closed form by
+``u = B s + N w`` (``H = G_c`` per coordinate), minimized in closed form by
 ``w = -(N^T (I - H) N)^-1 N^T (I - H) B s``.
 """
 
@@ -36,7 +36,7 @@ from ..errors import ObservabilityError, ParameterError
 from ..graph import NeighborGraph
 from .multifrontal import NestedDissectionCholesky, Throttle
 
-__all__ = ["normalise", "build_K", "build_D", "NormalSystem"]
+__all__ = ["normalize", "build_K", "build_D", "NormalSystem"]
 
 DENSE_BYTES = 512 * 2**20
 """Memory allowed for the dense responses ``G_c`` and ``G`` (bytes)."""
@@ -44,8 +44,8 @@ _CHUNK = 256
 """Right-hand-side columns per triangular solve when forming the responses."""
 
 
-def normalise(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Homogeneous coordinates of points centred and scaled to unit RMS radius.
+def normalize(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Homogeneous coordinates of points centered and scaled to unit RMS radius.
 
     Parameters
     ----------
@@ -105,7 +105,7 @@ def _complements(basis: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """
     m = len(basis)
     N = np.zeros((m, 3, 3))
-    for k in range(1, 4):  # points with k observed directions, vectorised per k
+    for k in range(1, 4):  # points with k observed directions, vectorized per k
         sel = np.flatnonzero(mask.sum(axis=1) == k)
         if k == 3 or sel.size == 0:
             continue
@@ -130,7 +130,7 @@ class NormalSystem:
     K : sparse (E, 4n)
         Internal-energy matrix.
     vh : ndarray of shape (n, 4)
-        Normalised homogeneous coordinates.
+        Normalized homogeneous coordinates.
     control_idx : ndarray of shape (m,)
         Control point indices.
     basis : ndarray of shape (m, 3, k) or None
@@ -351,7 +351,7 @@ class NormalSystem:
         return np.moveaxis(X.reshape(self.n, 3, r), 2, 0)
 
     def transforms(self, S: np.ndarray) -> np.ndarray:
-        """Displacement transforms ``T - T_id`` in normalised coordinates, (r, 4n, 3)."""
+        """Displacement transforms ``T - T_id`` in normalized coordinates, (r, 4n, 3)."""
         u, _ = self._full_targets(S)
         r = S.shape[1]
         t = self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))

@@ -3,8 +3,8 @@
 The strain analysis of the paper (Sec. 3.2) on the motion of the meshless model.
 
 Deformation gradient
-    At every model point ``i`` the gradient ``F_i`` minimises the weighted
-    least-squares misfit over its neighbourhood ``N(i)`` in the neighbour graph,
+    At every model point ``i`` the gradient ``F_i`` minimizes the weighted
+    least-squares misfit over its neighborhood ``N(i)`` in the neighbor graph,
 
     .. math:: F_i = \\arg\\min_F \\sum_{j \\in N(i)} w_{ij}
               \\left| (x_j - x_i) - F (X_j - X_i) \\right|^2
@@ -12,16 +12,16 @@ Deformation gradient
 
     with ``A_i = sum_j w_ij dX dX^T`` and ``B_i = sum_j w_ij dx dX^T``.  The
     estimate is exact for affine motions; for smooth nonlinear motions it is
-    first-order accurate in the neighbour spacing ``h`` on irregular
-    neighbourhoods and second-order on point-symmetric ones (lattice interior),
+    first-order accurate in the neighbor spacing ``h`` on irregular
+    neighborhoods and second-order on point-symmetric ones (lattice interior),
     because the odd moments of ``dX`` vanish there.  ``order=2`` fits
     ``dx = F dX + H(dX, dX) / 2`` instead and keeps ``F``: second-order
-    accurate on irregular neighbourhoods too, including the wall surfaces,
+    accurate on irregular neighborhoods too, including the wall surfaces,
     at the price of more sensitivity to noise in the positions.
 
-    A neighbourhood whose offsets are (nearly) coplanar leaves ``A_i`` singular.
+    A neighborhood whose offsets are (nearly) coplanar leaves ``A_i`` singular.
     Such points (``lambda_min(A_i) / lambda_max(A_i) < rcond``) fall back to
-    their two-ring neighbourhood (neighbours of neighbours, weighted with the
+    their two-ring neighborhood (neighbors of neighbors, weighted with the
     graph's Gaussian ``exp(-d^2 / 2 h^2)``, ``h`` = median edge length); if that
     is still degenerate a :class:`~sdm_logic.errors.GraphError` is raised.
 
@@ -53,11 +53,11 @@ AHA 17 segments (Cerqueira et al., Circulation 105:539, 2002)
     starting at the insertion point: ``[0, 60)`` anteroseptal (2 / 8),
     ``[60, 120)`` inferoseptal (3 / 9), then inferior, inferolateral,
     anterolateral, and ``[300, 360)`` anterior (1 / 7).  The apical ring has
-    four 90-degree sectors with the septal one centred on the septum
+    four 90-degree sectors with the septal one centered on the septum
     (``theta = 60``): ``[15, 105)`` septal 14, then inferior 15, lateral 16,
     and ``[-75, 15)`` anterior 13.  Without an insertion point the default puts
     it 30 degrees from patient-anterior (LPS ``-y`` projected perpendicular to
-    the long axis) toward the septum, so that segment 1 is centred on
+    the long axis) toward the septum, so that segment 1 is centered on
     patient-anterior.
 """
 

@@ -43,7 +43,7 @@ def aha_segments(
     points : ndarray of shape (n, 3)
         ED positions, mm LPS.
     apex, base_center : ndarray of shape (3,)
-        LV apex and centre of the base plane, mm.
+        LV apex and center of the base plane, mm.
     long_axis : ndarray of shape (3,)
         Direction apex -> base.
     rv_insertion : ndarray of shape (3,), optional

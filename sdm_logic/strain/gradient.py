@@ -60,7 +60,7 @@ def _degenerate(A: np.ndarray, rcond: float) -> np.ndarray:
 
 
 def _two_ring(graph: NeighborGraph, ref: np.ndarray, rows: np.ndarray):
-    """Edges and Gaussian weights from ``rows`` to their neighbours and neighbours' neighbours."""
+    """Edges and Gaussian weights from ``rows`` to their neighbors and neighbors' neighbors."""
     adj = sp.csr_matrix(
         (np.ones(len(graph.edges)), (graph.edges[:, 0], graph.edges[:, 1])),
         shape=(graph.n_points,) * 2,
@@ -92,16 +92,16 @@ def deformation_gradients(
     positions : ndarray of shape (F, n, 3) or (n, 3)
         Deformed positions ``x``, mm.
     graph : NeighborGraph
-        Neighbourhoods and weights ``w_ij`` over the ``n`` points.
+        Neighborhoods and weights ``w_ij`` over the ``n`` points.
     order : {1, 2}, default 1
         1: the linear fit of the module docstring.  2: fit
         ``dx = F dX + H(dX, dX) / 2`` (9 unknowns per coordinate) and keep
         ``F``; exact for quadratic motions and second-order accurate on
-        irregular neighbourhoods (also at the wall surfaces), with slightly
+        irregular neighborhoods (also at the wall surfaces), with slightly
         more noise.  Points whose quadratic system is degenerate (e.g.
-        lattice neighbourhoods) use the linear fit.
+        lattice neighborhoods) use the linear fit.
     rcond : float, default 1e-6
-        A neighbourhood with ``lambda_min(A_i) < rcond * lambda_max(A_i)``
+        A neighborhood with ``lambda_min(A_i) < rcond * lambda_max(A_i)``
         (offsets scaled by the median edge length) is degenerate: linear
         fits widen it to its two-ring (module docstring), quadratic fits fall
         back to linear.
@@ -116,7 +116,7 @@ def deformation_gradients(
     InputError
         If shapes disagree with each other or the graph, or values are not finite.
     GraphError
-        If a neighbourhood stays degenerate after widening to the two-ring.
+        If a neighborhood stays degenerate after widening to the two-ring.
     """
     ref = check_points(reference, "reference")
     pos = np.asarray(positions, dtype=float)
@@ -149,7 +149,7 @@ def deformation_gradients(
         still = np.flatnonzero(_degenerate(A, rcond))
         if still.size:
             raise GraphError(
-                f"{still.size} point(s) (e.g. index {still[0]}) have coplanar neighbourhoods "
+                f"{still.size} point(s) (e.g. index {still[0]}) have coplanar neighborhoods "
                 "even with their two-ring; rebuild the graph with more `neighbors` or a "
                 "larger `radius`, or remove isolated surface sheets"
             )
@@ -203,7 +203,7 @@ def cardiac_frame(points: np.ndarray, apex: np.ndarray, long_axis: np.ndarray) -
     apex : ndarray of shape (3,)
         A point on the long axis, mm.
     long_axis : ndarray of shape (3,)
-        Direction apex -> base (normalised here).
+        Direction apex -> base (normalized here).
 
     Returns
     -------

@@ -7,7 +7,7 @@ detected from the plane's ED image (:func:`~sdm_logic.tagging.lattice.detect_lat
 
 Angles are those of the tag normals (the wave vectors, across the tag lines),
 in degrees from the image's own ``i`` axis (columns, left to right on screen)
-toward its ``j`` axis (rows, top to bottom), in millimetres (not pixels).  A
+toward its ``j`` axis (rows, top to bottom), in millimeters (not pixels).  A
 tag line at 0 degrees is therefore vertical on screen; tags at 0 and 90 degrees
 form a grid along the image axes.  An angle and the one 180 degrees away are
 the same tag set.

@@ -263,7 +263,7 @@ def _without_cavity(mask: np.ndarray) -> np.ndarray:
 
 
 def _refine_on(img: np.ndarray, weight: np.ndarray, k: np.ndarray, step: float) -> np.ndarray:
-    """The wave vector near ``k`` (2,) maximising the coherent amplitude under ``weight``.
+    """The wave vector near ``k`` (2,) maximizing the coherent amplitude under ``weight``.
 
     Parabolic fits on 3 x 3 grids of offsets, the step (rad/pixel) halved each round.
     """

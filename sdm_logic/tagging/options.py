@@ -79,7 +79,7 @@ class TrackingOptions:
         of the local tag-model fits that place the dense tracks of a grid.
     max_motion : float or None, default None
         Largest plausible distance of myocardium from its ED mask, mm (> 0):
-        the analysed region is the ED mask dilated by it (plus 2 pixels) and
+        the analyzed region is the ED mask dilated by it (plus 2 pixels) and
         points beyond it are flagged invalid.  None: :data:`MAX_MOTION_TAGS` =
         10/7 of the plane's mean tag spacing (tags are laid about as far apart
         as the wall is thick, so this follows the size of the heart).

@@ -127,11 +127,11 @@ def gabor_bank(
 
 
 class GaborFilter:
-    """Masked, normalised Gabor bank filtering of images of one shape.
+    """Masked, normalized Gabor bank filtering of images of one shape.
 
     The certainty-weighted local mean is removed and the image multiplied by the
     certainty before filtering, and responses are divided by the filtered
-    certainty (normalised convolution): pixels outside the certainty (blood pool,
+    certainty (normalized convolution): pixels outside the certainty (blood pool,
     chest wall) neither bleed into the myocardial phase nor bias its amplitude.
     Filters are DC-free (Morlet correction).
 
@@ -175,7 +175,7 @@ class GaborFilter:
 
         ``g`` is the Gaussian envelope and ``w`` the certainty; without one
         (``w = 1``) this is the constant ``sigma_n / (sqrt(pi) sigma)``.  Where
-        the certainty covers little of the window, the normalised response
+        the certainty covers little of the window, the normalized response
         averages fewer pixels and its noise amplitude grows: the map (rows,
         cols) says by how much (infinite where the certainty is empty).
         """

@@ -1,8 +1,8 @@
 """Dense pixel tracks that keep the transmural gradient: local tag-model fits.
 
 The Gabor phase at a pixel is the phase of a certainty-weighted average of the
-demodulated tag signal (normalised convolution with a constant basis).  Where
-the myocardium truncates the window, that average is centred off the pixel and
+demodulated tag signal (normalized convolution with a constant basis).  Where
+the myocardium truncates the window, that average is centered off the pixel and
 the phase is biased by about ``(k - k_filter) . (centroid - x)``, in opposite
 directions at the endocardium and the epicardium: tracks on it under-report wall
 thickening.  Here the image around a point ``x_0`` is instead fitted by weighted
@@ -14,11 +14,11 @@ local model of a deformed 1-1 SPAMM grid,
 
 with the local wave vectors ``k_n`` given.  A least-squares fit of the right
 model is unbiased for any window shape, so ``arg c_n`` is the tag phase at
-``x_0`` even at the wall boundary (normalised convolution with a larger basis,
+``x_0`` even at the wall boundary (normalized convolution with a larger basis,
 Knutsson & Westin 1993).  The wave vectors follow the motion: a tag phase is
 carried by the material, so ``K(x) = K_0 F^-1`` with ``K_0`` the ED wave vectors
 (the nominal grid: tags are planar when applied) and ``F`` the in-plane
-deformation gradient, here from local affine fits of the tracks of neighbouring
+deformation gradient, here from local affine fits of the tracks of neighboring
 points; the spatial derivative of that ``K`` field adds the phase curvature of a
 non-uniform deformation (the wall thickens more at the endocardium) to the model.
 """
@@ -65,7 +65,7 @@ class LocalTagFit:
         r = int(np.ceil(self.radius))
         oj, oi = np.mgrid[-r : r + 1, -r : r + 1]
         off = np.stack([oi.ravel(), oj.ravel()], 1)
-        # offsets from the rounded centre that cover the window of any centre in its pixel
+        # offsets from the rounded center that cover the window of any center in its pixel
         self.offsets = off[np.hypot(*off.T) <= self.radius + 0.75]
         inner = off[np.hypot(*off.T) <= self.radius]
         self.full_weight = float(np.sum(np.exp(-0.5 * np.sum(inner**2, 1) / self.sigma**2)))
@@ -83,7 +83,7 @@ class LocalTagFit:
         certainty : ndarray of shape (rows, cols)
             Pixel weights in [0, 1] (the myocardium).
         x : ndarray of shape (N, 2)
-            Window centres ``(i, j)``, pixels.
+            Window centers ``(i, j)``, pixels.
         k : ndarray of shape (N, 2, 2)
             Local wave vectors (row n for tag direction n), rad/pixel.
         dk : ndarray of shape (N, 2, 2, 2), optional
@@ -196,7 +196,7 @@ def refine_points(
 def local_gradients(
     ref: np.ndarray, cur: np.ndarray, nbr: np.ndarray, use: np.ndarray
 ) -> np.ndarray:
-    """Gradients ``d cur / d ref`` by local affine least squares over neighbours.
+    """Gradients ``d cur / d ref`` by local affine least squares over neighbors.
 
     Parameters
     ----------
@@ -206,14 +206,14 @@ def local_gradients(
         A quantity carried by them (their positions in another frame: the
         deformation gradient).
     nbr : ndarray of shape (N, K), int
-        Each point's neighbours (itself included).
+        Each point's neighbors (itself included).
     use : ndarray of shape (N, K), bool
         Which entries of ``nbr`` count (at least 3, not collinear in ``ref``).
 
     Returns
     -------
     gradient : ndarray of shape (N, ..., 2)
-        NaN for points whose used neighbours are fewer than 3 or collinear.
+        NaN for points whose used neighbors are fewer than 3 or collinear.
     """
     w = use.astype(float)[..., None]
     wn = w / w.sum(axis=1, keepdims=True)
@@ -224,7 +224,7 @@ def local_gradients(
     wdr = w * dr
     moment = wdr.transpose(0, 2, 1) @ dr
     trace = np.trace(moment, axis1=1, axis2=2)
-    # fewer than 3 neighbours or collinear ones: no gradient (NaN)
+    # fewer than 3 neighbors or collinear ones: no gradient (NaN)
     flat = np.linalg.det(moment) <= 1e-9 * trace**2
     moment = np.where(flat[:, None, None], np.eye(2), moment)
     grad = (dc.transpose(0, 2, 1) @ wdr) @ np.linalg.inv(moment)
@@ -238,7 +238,7 @@ class DenseRefiner:
     Each frame, a point starts from its position in the robust (Gabor) dense
     field plus its last accepted correction; the wave vectors and their
     derivatives come from the deformation gradients of these starts over the
-    point's neighbours; Newton steps then find the position of its ED phase
+    point's neighbors; Newton steps then find the position of its ED phase
     pair.  A point whose result lies more than ``max_jump`` tag spacings from
     the robust position, whose window holds too little myocardium or whose phase
     pair is not matched is rejected (residual inf) and keeps the robust position.
@@ -256,7 +256,7 @@ class DenseRefiner:
     points : ndarray of shape (N, 2)
         ED positions ``(i, j)`` of the points, pixels (N >= 3, not collinear).
     radius : float
-        Neighbourhood of the deformation-gradient fits, nominal tag spacings
+        Neighborhood of the deformation-gradient fits, nominal tag spacings
         (at least 1.5 times the points' spacing).
     max_jump : float
         Largest accepted distance from the robust position, nominal tag spacings.
@@ -324,7 +324,7 @@ class DenseRefiner:
         start = robust + self.offset
         sane, inv = self._inverse_gradients(start)
         k = np.where(sane[:, None, None], self.k0 @ inv, self.k)
-        # d k / d x: the fit of k over the neighbours' ED positions, times dX/dx = F^-1
+        # d k / d x: the fit of k over the neighbors' ED positions, times dX/dx = F^-1
         dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)
         dk = np.where(sane[:, None, None, None], dk, 0.0)
         x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,

@@ -1,11 +1,11 @@
 """Control point tracks from grid-tagged cine planes.
 
 Per plane: nominal tag wave vectors from the ED spectrum; Gabor-bank phase maps
-restricted to the moving myocardium (normalised convolution); tag
+restricted to the moving myocardium (normalized convolution); tag
 intersections and tag-line points at ED; then phase-invariance (HARP) tracking
 of every ED myocardial pixel, frame to frame toward its ED phase pair, with the
 displacement of each pixel checked against the median of its reliable
-neighbours (outliers are searched again from that median).  The tracked pixels
+neighbors (outliers are searched again from that median).  The tracked pixels
 give the next frame's myocardium mask; the control points are searched from
 the dense field's prediction and smoothed in time.  Optionally
 (``dense_spacing``) a grid of ED myocardial pixels is returned as well, as
@@ -99,18 +99,18 @@ def _masked_median(values: np.ndarray, ok: np.ndarray) -> np.ndarray:
 
 
 def _dense_step(field, pred, ref, target, nbr, nominal, spacing):
-    """Track the ED myocardial pixels into one frame, regularised by their neighbours.
+    """Track the ED myocardial pixels into one frame, regularized by their neighbors.
 
     Newton from the prediction; a result is reliable when it converged without
     wandering more than 0.3 tag spacings.  Each pixel's displacement is compared
-    with the median over its reliable neighbours; outliers are searched again from
+    with the median over its reliable neighbors; outliers are searched again from
     that median and, failing that, take it.  Returns positions (N, 2).
     """
     x, res = newton_search(field, pred, target, nominal)
     reliable = (res < _CONVERGED) & (np.hypot(*(x - pred).T) < 0.3 * spacing)
     disp = x - ref
     med = _masked_median(disp[nbr], reliable[nbr])
-    med = np.where(np.isnan(med), pred - ref, med)  # no reliable neighbour: the prediction
+    med = np.where(np.isnan(med), pred - ref, med)  # no reliable neighbor: the prediction
     bad = np.flatnonzero(~reliable | (np.hypot(*(disp - med).T) > 0.25 * spacing))
     if bad.size:
         start = ref[bad] + med[bad]
@@ -196,7 +196,7 @@ class _PlaneTracker:
 
     # ------------------------------------------------------------------ ED
     def _setup_ed(self) -> None:
-        """ED tag points, dense grid, targets, neighbours, refiner and frame-0 state."""
+        """ED tag points, dense grid, targets, neighbors, refiner and frame-0 state."""
         opt, dense, cm, k = self.opt, self.dense, self.cm, self.k
         ed_cert = _certainty(dense, cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
         field = PhaseField(self.filt(self.frames[0], ed_cert))
@@ -288,7 +288,7 @@ class _PlaneTracker:
         conf = np.clip(np.min(amp / self.amp_ref, axis=1), 0, 1) / (1 + (dev / (0.35 * sp)) ** 4)
         conf[~np.isfinite(self.resid[t])] = 0.0
         self.conf[t] = conf
-        # tag contrast over the point and its dense neighbourhood, in noise units
+        # tag contrast over the point and its dense neighborhood, in noise units
         noise = self._noise(t, cert)
         snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
         snr_c = np.min(amp, axis=1) / _sample(noise, self.xc[t])
@@ -305,7 +305,7 @@ class _PlaneTracker:
         Magnitude 1-1 SPAMM ``|f cos a cos b + (1 - f)|`` has energy at the tag
         wave vectors only while ``f > 1/2``, and its tag phase is biased by the
         offset ``1 - f`` before that (the dark lines move off the tag
-        centres); the signed pattern's own family
+        centers); the signed pattern's own family
         (:func:`~sdm_logic.tagging.lattice.signed_family`) is unbiased and grows
         as the tags fade.  Once its tag SNR over the tracked myocardium is
         ``_HANDOFF_SNR`` and the tag family's, every point's target in it
@@ -400,7 +400,7 @@ def track_plane(
         cancels (:class:`~sdm_logic.errors.CancelledError`).
     return_phase : bool
         Also return the Gabor phase maps of the last pass (shape (F, D, rows,
-        cols), amplitude 0 outside the analysed region).  Phases follow the
+        cols), amplitude 0 outside the analyzed region).  Phases follow the
         sign convention of :class:`~sdm_logic.tagging.lattice.TagLattice` and
         tag lines (dark) lie at phase ``pi``.
 
@@ -424,7 +424,7 @@ def track_plane(
     Every ED myocardial pixel is tracked on the Gabor phase (frame to frame,
     Newton steps toward its ED phases; along the phase gradient for stripes,
     whose motion along the tags is not observed); the tracked pixels give the
-    moving myocardium certainty of the next frame and the neighbourhood median
+    moving myocardium certainty of the next frame and the neighborhood median
     that re-seeds gross errors.  Control points are searched from the dense
     field's prediction (their previous position as fallback), always toward
     their ED phases, so errors do not accumulate from frame to frame; a point
@@ -600,7 +600,7 @@ def track_study(
     workers: int = 2,
     progress: Callable[[float, str], object] | None = None,
 ) -> ControlTracks:
-    """Track the control points of every labelled plane of a study.
+    """Track the control points of every labeled plane of a study.
 
     Parameters
     ----------

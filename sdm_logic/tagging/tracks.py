@@ -31,7 +31,7 @@ class ControlTracks:
         its phase pair or lies outside any plausible myocardium.
     confidence : ndarray of shape (F, m)
         In [0, 1]: tag amplitude relative to the median ED amplitude, lowered
-        for points whose displacement disagrees with their neighbours' (0 for
+        for points whose displacement disagrees with their neighbors' (0 for
         points that matched their phase pair nowhere near the prediction).
     plane : ndarray of shape (m,), int
         Index of the point's plane in ``study.planes``.

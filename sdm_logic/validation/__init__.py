@@ -18,7 +18,7 @@ this order; ranges in :class:`Perturbation`):
 The control points then get Gaussian noise (standard deviation ``sigma`` per
 coordinate, mm) and a few of them, chosen at random, a gross error: a
 displacement in a uniformly random direction with length
-``U(outlier_range) x`` the median neighbour distance.  LDM (Eq. 3), SDM-L1
+``U(outlier_range) x`` the median neighbor distance.  LDM (Eq. 3), SDM-L1
 (Eq. 4) and SDM-L1+L2 (Eq. 5) reconstruct all points from the corrupted
 control points; the error of a sample is the mean Euclidean distance of the
 non-control points to their true positions (mm).  LDM and SDM-L1+L2 use the
@@ -32,9 +32,9 @@ fixed number of outliers, (c) the number of outliers at a fixed ``sigma``.
 Within an experiment every setting sees the same samples (common random
 numbers: the same motions, the same standard-normal noise scaled by
 ``sigma``, nested outlier sets), so differences between settings are not
-sampling noise.  The default noise is ``sigma = 0.1 x`` the median neighbour
+sampling noise.  The default noise is ``sigma = 0.1 x`` the median neighbor
 distance, the level at which the paper's default ``gamma`` (one tenth of the
-median neighbour distance) is the noise level.
+median neighbor distance) is the noise level.
 
 One factorization of the model serves every sample, setting and method: the
 solver's dense control-space responses make each iteration one matrix

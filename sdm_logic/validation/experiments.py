@@ -18,7 +18,7 @@ __all__ = ["ValidationSettings", "Experiment", "ValidationResult", "run_validati
 L1_ADMM_PENALTY = 0.5
 """``rho / 2`` of SDM-L1's ADMM (dimensionless, like ``lam``; it sets only the
 speed).  Measured on experiment (b), 1000 samples at sigma = 0, 0.1, 0.2 and
-0.4 x the neighbour distance: 362 iterations in all, against 577 at 1 (the
+0.4 x the neighbor distance: 362 iterations in all, against 577 at 1 (the
 factorization of LDM and SDM-L1+L2); ``rho / 2 = l1_lam`` (the solver's
 choice, 0.05 mm) took about 400 per setting (50 samples)."""
 
@@ -44,7 +44,7 @@ class ValidationSettings:
         Weight ``lambda`` of SDM-L1 (Eq. 4), mm.  In Eq. 4 ``lambda`` weighs a
         length against the squared length ``||K T||^2``, so it is a length and
         ``1`` means another model in every length unit.  Default
-        ``lam x`` the default ``gamma``: minimising Eq. 5 over ``e`` leaves
+        ``lam x`` the default ``gamma``: minimizing Eq. 5 over ``e`` leaves
         ``lam`` times the Huber loss of the residual, which beyond ``gamma / 2``
         is ``lam gamma |r|`` (less a constant), Eq. 4 with weight ``lam gamma``
         (the paper's "lambda large, gamma small" limit).  SDM-L1 and SDM-L1+L2
@@ -52,16 +52,16 @@ class ValidationSettings:
         residuals below ``gamma / 2``, and the experiments do not depend on the
         length unit.
     neighbors : int
-        ``k`` of the neighbour graph.
+        ``k`` of the neighbor graph.
     noise : float
         Default Gaussian noise ``sigma`` (experiments a and c), in units of
-        the median neighbour distance.
+        the median neighbor distance.
     outliers : int
         Default number of gross errors (experiments a and b).
     gamma_factors : tuple of float
         Experiment (a): ``gamma`` values as multiples of the default gamma.
     noise_levels : tuple of float
-        Experiment (b): ``sigma`` values, in units of the median neighbour distance.
+        Experiment (b): ``sigma`` values, in units of the median neighbor distance.
     outlier_counts : tuple of int
         Experiment (c): numbers of gross errors.
     tol : float
@@ -72,8 +72,8 @@ class ValidationSettings:
         Iteration cap of SDM-L1 and SDM-L1+L2.
     accelerated : bool
         Solve SDM-L1+L2 with :func:`~sdm_logic.validation.fast.fista_l1l2` (same
-        minimiser, far fewer iterations at small ``gamma``) and SDM-L1 with
-        :func:`~sdm_logic.validation.fast.admm_l1` (same minimiser, ADMM penalty
+        minimizer, far fewer iterations at small ``gamma``) and SDM-L1 with
+        :func:`~sdm_logic.validation.fast.admm_l1` (same minimizer, ADMM penalty
         :data:`L1_ADMM_PENALTY` from a second factorization) instead of
         :meth:`~sdm_logic.solver.SparseDeformableModel.fit`.
     shape : LVShape
@@ -102,7 +102,7 @@ class ValidationSettings:
         if self.seed < 0:
             raise ParameterError(f"seed must be >= 0, got {self.seed}")
         if self.noise < 0 or min(self.noise_levels) < 0:
-            raise ParameterError("noise levels must be >= 0 (units of the neighbour distance)")
+            raise ParameterError("noise levels must be >= 0 (units of the neighbor distance)")
         if self.outliers < 0 or min(self.outlier_counts) < 0:
             raise ParameterError("outlier counts must be >= 0")
         if min(self.gamma_factors) <= 0 or 1.0 not in self.gamma_factors:
@@ -172,9 +172,9 @@ class ValidationResult:
     n_points, n_control : int
         Model and control point counts.
     neighbor_distance : float
-        Median neighbour distance, mm.
+        Median neighbor distance, mm.
     default_gamma : float
-        The paper's default ``gamma`` (0.1 x neighbour distance), mm.
+        The paper's default ``gamma`` (0.1 x neighbor distance), mm.
     default_sigma : float
         Default noise ``sigma``, mm.
     l1_lam : float
@@ -248,7 +248,7 @@ class ValidationResult:
 
 
 def _parabolic_minimum(x: np.ndarray, y: np.ndarray, i: int) -> float:
-    """Minimum of the parabola in ``log x`` through the grid minimum and its neighbours."""
+    """Minimum of the parabola in ``log x`` through the grid minimum and its neighbors."""
     if i == 0 or i == len(y) - 1:
         return float(x[i])
     lx = np.log(x[i - 1 : i + 2])

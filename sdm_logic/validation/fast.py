@@ -8,7 +8,7 @@ thousands of samples per setting.
 - :func:`fista_l1l2` solves Eq. 5 by accelerated proximal gradient (FISTA with
   adaptive restart) instead of the plain alternation of Eq. 6-8.  Its step is
   the paper's alternation step; the momentum changes only how fast the unique
-  minimiser is reached, which matters for small ``gamma`` where the plain
+  minimizer is reached, which matters for small ``gamma`` where the plain
   scheme needs thousands of iterations.
 - :func:`admm_l1` solves Eq. 4 with any weight ``lam`` by the solver's own
   ADMM, with the penalty taken from the factorization it is given instead of
@@ -40,7 +40,7 @@ def fista_l1l2(
     tol: float,
     max_iter: int,
 ) -> tuple[np.ndarray, np.ndarray, int, bool]:
-    """Positions minimising Eq. 5 for many samples, by FISTA with adaptive restart.
+    """Positions minimizing Eq. 5 for many samples, by FISTA with adaptive restart.
 
     Eliminating ``T`` leaves ``lam [(y + e)^T (I - H) (y + e) + gamma |e|_1]``
     in the outlier vector ``e`` (``H = G_c``); its proximal-gradient step with
@@ -110,14 +110,14 @@ def admm_l1(
     tol: float,
     max_iter: int,
 ) -> tuple[np.ndarray, int, bool]:
-    """Positions minimising Eq. 4, ``||K T||^2 + lam ||D_c T - V'_c||_1``, for many samples.
+    """Positions minimizing Eq. 4, ``||K T||^2 + lam ||D_c T - V'_c||_1``, for many samples.
 
     ADMM on ``z = D_c T - V'_c`` with penalty ``rho`` has the T-step
     ``min ||K T||^2 + (rho / 2) ||D_c T - V'_c - z + u||^2`` and the z-step
     ``shrink(., lam / rho)``.  :func:`~sdm_logic.solver.iterations.solve_l1`
     takes ``rho / 2`` from the factorization's stiffness ``system.lam``, so
     giving it the entry weight ``lam / system.lam`` solves Eq. 4 with weight
-    ``lam`` and ``rho / 2 = system.lam`` (same minimiser; the penalty only sets
+    ``lam`` and ``rho / 2 = system.lam`` (same minimizer; the penalty only sets
     the speed: see :data:`~sdm_logic.validation.experiments.L1_ADMM_PENALTY`).
 
     Parameters

@@ -129,7 +129,7 @@ class Perturbation:
         Each translation component uniform in ``[-translation, translation]``, mm.
     outlier_range : tuple of float
         Length of a gross error, uniform in this range times the median
-        neighbour distance.
+        neighbor distance.
     """
 
     radial_scale: tuple[float, float] = (0.75, 1.0)

@@ -53,7 +53,7 @@ def curve_rows(curves) -> tuple[dict, list[dict]]:
         component, for :func:`peaks_table`.
     """
     if curves.frame_times is None:
-        raise InputError("the strain curves carry no frame times; analyse with frame times set")
+        raise InputError("the strain curves carry no frame times; analyze with frame times set")
     table = {TIME_COLUMN: np.asarray(curves.frame_times, float)}
     rows = []
     time_to_peak = curves.time_to_peak
@@ -209,7 +209,7 @@ def strain_chart(scene, table, *, name: str, component: str = "Ecc"):
 
 
 def _series(scene, table, name: str, column: str):
-    """A line plot series of ``column`` against time, coloured by its segment."""
+    """A line plot series of ``column`` against time, colored by its segment."""
     segment = column.split(" ", 1)[0]
     series = scene.AddNewNodeByClass("vtkMRMLPlotSeriesNode", name)
     series.SetAndObserveTableNodeID(table.GetID())

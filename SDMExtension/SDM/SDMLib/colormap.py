@@ -1,10 +1,10 @@
-"""The diverging strain colour map shared by the scene and the README render.
+"""The diverging strain color map shared by the scene and the README render.
 
 Moreland's cool-warm map (K. Moreland, *Diverging Color Maps for Scientific
 Visualization*, ISVC 2009), sampled at nine control points and interpolated
-linearly in RGB: blue for shortening/thinning (negative strain), neutral grey
+linearly in RGB: blue for shortening/thinning (negative strain), neutral gray
 at zero, red for lengthening/thickening.  Plain numpy, so the README render
-(pyvista) and the MRML colour table use the very same colours.
+(pyvista) and the MRML color table use the very same colors.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 __all__ = ["COOL_WARM", "diverging_rgb", "symmetric_range", "COLOR_TABLE_NAME"]
 
 COLOR_TABLE_NAME = "SDM strain (cool-warm)"
-"""Name of the colour table node the module creates once per scene."""
+"""Name of the color table node the module creates once per scene."""
 
 COOL_WARM = np.array(
     [
@@ -33,19 +33,19 @@ COOL_WARM = np.array(
 
 
 def diverging_rgb(n: int = 256) -> np.ndarray:
-    """Colours of the diverging map, ndarray of shape (n, 3) in [0, 1], low to high."""
+    """Colors of the diverging map, ndarray of shape (n, 3) in [0, 1], low to high."""
     if n < 2:
-        raise ValueError(f"n must be >= 2 colours, got {n}")
+        raise ValueError(f"n must be >= 2 colors, got {n}")
     x = np.linspace(0.0, 1.0, n)
     return np.column_stack([np.interp(x, COOL_WARM[:, 0], COOL_WARM[:, c]) for c in (1, 2, 3)])
 
 
 def symmetric_range(values: np.ndarray, *, step: float = 0.05) -> float:
-    """Half-width ``R`` of a colour range ``[-R, R]`` centred on zero strain.
+    """Half-width ``R`` of a color range ``[-R, R]`` centered on zero strain.
 
     ``R`` is the largest finite ``|value|`` rounded up to a multiple of ``step``
     (dimensionless strain), at least ``step``, so zero strain is always the
-    neutral colour and ranges are comparable between runs.
+    neutral color and ranges are comparable between runs.
     """
     finite = np.abs(np.asarray(values, float))
     finite = finite[np.isfinite(finite)]

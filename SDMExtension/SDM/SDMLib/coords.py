@@ -68,7 +68,7 @@ def node_to_world(node) -> np.ndarray:
     Raises
     ------
     GeometryError
-        If the parent transform is not linear (warped images cannot be analysed
+        If the parent transform is not linear (warped images cannot be analyzed
         as planes): harden or remove it first.
     """
     parent = node.GetParentTransformNode() if hasattr(node, "GetParentTransformNode") else None

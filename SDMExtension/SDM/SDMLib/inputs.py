@@ -55,7 +55,7 @@ class VolumeGrid:
     ijk_to_lps: np.ndarray
 
     def matches(self, other: VolumeGrid, *, atol_mm: float = 1e-3) -> bool:
-        """Whether two grids coincide (same shape, voxel centres and steps within ``atol_mm``)."""
+        """Whether two grids coincide (same shape, voxel centers and steps within ``atol_mm``)."""
         if self.shape != other.shape:
             return False
         far = np.array([self.shape[2] - 1, self.shape[1] - 1, self.shape[0] - 1, 1.0])

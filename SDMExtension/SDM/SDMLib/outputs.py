@@ -36,7 +36,7 @@ STRAIN_COMPONENTS = COMPONENTS
 """Point-data strain arrays, Green-Lagrange in the cardiac frame (dimensionless)."""
 
 RANGE_ATTRIBUTE = "SDM.ColorRange."
-"""Prefix of the sequence-node attributes holding the colour half-range per component."""
+"""Prefix of the sequence-node attributes holding the color half-range per component."""
 
 _POINT_DATA = 0  # vtkAssignAttribute.POINT_DATA
 
@@ -62,11 +62,11 @@ def model_sequence(
         ``result.frame_grids()``.
     index_values : sequence of str
         Index value of each frame; use the cine sequence's own values so that a
-        browser synchronises the two frame by frame.
+        browser synchronizes the two frame by frame.
     name : str
         Node name.
     active_scalar : str
-        Point-data array made the active scalars (the one coloured).
+        Point-data array made the active scalars (the one colored).
 
     Returns
     -------
@@ -109,12 +109,12 @@ def model_sequence(
 
 
 def strain_color_table(scene, *, n: int = 256):
-    """The module's diverging colour table node, created once per scene.
+    """The module's diverging color table node, created once per scene.
 
     Returns
     -------
     vtkMRMLColorTableNode
-        ``n`` colours of :func:`colormap.diverging_rgb`, low (blue) to high (red).
+        ``n`` colors of :func:`colormap.diverging_rgb`, low (blue) to high (red).
     """
     existing = scene.GetFirstNodeByName(COLOR_TABLE_NAME)
     if existing is not None and existing.IsA("vtkMRMLColorTableNode"):
@@ -178,10 +178,10 @@ def synchronize(scene, cine_sequence, sequences: Sequence, *, sequences_logic=No
 
 
 def show_component(model, sequence, color_table, component: str) -> None:
-    """Colour a (proxy) model node by one strain component on the diverging table.
+    """Color a (proxy) model node by one strain component on the diverging table.
 
-    The colour range is ``[-R, R]`` with ``R`` from the sequence's
-    ``SDM.ColorRange.<component>`` attribute, so zero strain is neutral grey.
+    The color range is ``[-R, R]`` with ``R`` from the sequence's
+    ``SDM.ColorRange.<component>`` attribute, so zero strain is neutral gray.
 
     Parameters
     ----------
@@ -211,9 +211,9 @@ def show_component(model, sequence, color_table, component: str) -> None:
 
 
 def color_legend(scene, model, component: str):
-    """The colour legend of a (proxy) model node's strain colouring, created once.
+    """The color legend of a (proxy) model node's strain coloring, created once.
 
-    The legend follows the colour table and range of the model's display node
+    The legend follows the color table and range of the model's display node
     (see :func:`show_component`); its title names ``component``.
 
     Returns

@@ -264,7 +264,7 @@ def add_result(
         ``surfaces()`` (per-frame endocardial and epicardial ``vtkPolyData``
         lists, LPS) and ``curves`` (``StrainCurves``, see :func:`charts.curve_rows`).
     cine : vtkMRMLSequenceNode or None
-        The analysed cine; its index values index the output sequences, which
+        The analyzed cine; its index values index the output sequences, which
         play in its browser.  None (a result loaded from disk): the frame
         times (``result.frame_times``, s) index them, in a new browser.
     name : str
@@ -360,7 +360,7 @@ def remove_result(scene, mesh_sequence) -> None:
     """Remove every node of one analysis (and its empty subject hierarchy folder).
 
     Sequences leave their browser, proxies and plot series go with them; the
-    shared colour table and the cine's browser stay (a browser made for a
+    shared color table and the cine's browser stay (a browser made for a
     result loaded from disk goes too).
     """
     linked = linked_outputs(mesh_sequence)
