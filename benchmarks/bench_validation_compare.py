@@ -43,7 +43,7 @@ def timed(f):
     return time.perf_counter() - t, out
 
 
-def paths(sdm, idx, systems, l1_lam, tol, max_iter):
+def paths(sdm, idx, systems, l1_lam, tol, max_iter, one_thread_fast=False):
     """name -> method -> callable(targets, gamma) -> (positions, n_iter)."""
     pts = sdm.points
 
@@ -68,12 +68,14 @@ def paths(sdm, idx, systems, l1_lam, tol, max_iter):
                 return f(tgt, gamma)
         return g
 
-    return {
+    impl = {
         "fast": {"l1l2": fast_l1l2, "l1": fast_l1},
-        "fast1": {"l1l2": one_thread(fast_l1l2), "l1": one_thread(fast_l1)},
         "solver": {"l1l2": solver("l1l2", systems["lam"], 1.0),
                    "l1": solver("l1", systems["l1_lam"], l1_lam)},
     }
+    if one_thread_fast:
+        impl["fast1"] = {"l1l2": one_thread(fast_l1l2), "l1": one_thread(fast_l1)}
+    return impl
 
 
 def compare(calls, impl, repeats, reference=None):
@@ -90,7 +92,7 @@ def compare(calls, impl, repeats, reference=None):
             order = list(impl) if (rep + i) % 2 == 0 else list(impl)[::-1]
             pos = {}
             for k in order:
-                dt, (pos[k], n) = timed(lambda k=k: impl[k][method](tgt, g))
+                dt, (pos[k], n) = timed(lambda f=impl[k][method], t=tgt, g=g: f(t, g))
                 total[k, method] += dt
                 if rep == 0:
                     iters[k, method] += n
@@ -125,7 +127,9 @@ def full_workload(samples: int, repeats: int, tol: float, reference: bool) -> No
         dt, systems[name] = timed(lambda lam=lam: sdm.system(lv.control_idx, lam=lam, dense=True))
         print(f"factorization + dense responses at lam = {lam:.4g}: {dt:.2f} s")
     print(f"full workload: {len(calls)} calls x {samples} samples, tol {tol}")
-    ref = paths(sdm, lv.control_idx, systems, l1_lam, 1e-10, 100_000)["solver"] if reference else None
+    ref = None
+    if reference:
+        ref = paths(sdm, lv.control_idx, systems, l1_lam, 1e-10, 100_000)["solver"]
     compare(calls, paths(sdm, lv.control_idx, systems, l1_lam, tol, s.max_iter), repeats, ref)
 
 
@@ -139,12 +143,12 @@ def single_sample(repeats: int, tol: float, spacing: float, dense: bool) -> None
     systems = {}
     for name, lam in (("lam", 1.0), ("penalty", experiments.L1_ADMM_PENALTY), ("l1_lam", l1_lam)):
         dt, systems[name] = timed(lambda lam=lam: sdm.system(lv.control_idx, lam=lam, dense=dense))
-        print(f"factorization{' + dense responses' if dense else ''} at lam = {lam:.4g}: {dt:.2f} s")
+        print(f"factorization (dense responses: {dense}) at lam = {lam:.4g}: {dt:.2f} s")
     print(f"single sample, n = {len(lv.points)}, m = {len(lv.control_idx)}, dense = {dense}, "
           f"tol {tol}")
     calls = [("l1l2", tgt, g), ("l1", tgt, None)]
     ref = paths(sdm, lv.control_idx, systems, l1_lam, 1e-10, 100_000)["solver"]
-    compare(calls, paths(sdm, lv.control_idx, systems, l1_lam, tol, 5000), repeats, ref)
+    compare(calls, paths(sdm, lv.control_idx, systems, l1_lam, tol, 5000, True), repeats, ref)
 
 
 def main() -> None:
