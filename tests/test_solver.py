@@ -141,6 +141,62 @@ def test_matches_convex_solver(rng, method, partial, group):
     assert np.abs(fit.positions - ref_pos).max() < 1e-4
 
 
+def _outlier_problem(rng: np.random.Generator, frames: int = 1):
+    """160 shell points, 40 control points with noise and 4 gross errors per frame."""
+    pts = shell_points(rng, 160)
+    idx = rng.choice(len(pts), 40, replace=False)
+    targets = affine_map(pts[idx]) + rng.normal(0, 0.05, (frames, 40, 3))
+    targets[:, :4] += rng.normal(0, 1.5, (frames, 4, 3))
+    return pts, idx, targets, SparseDeformableModel(pts, neighbors=10)
+
+
+@pytest.mark.parametrize("factor", [0.03, 0.3, 3.0, 30.0], ids=lambda f: f"gamma_x{f}")
+def test_l1l2_matches_convex_solver_across_gamma(rng, factor):
+    """Eq. 5 for two samples at once, gamma from 0.03 to 30 x the default: the cvxpy minimiser.
+
+    The validation (Fig. 2a) sweeps gamma over this range with many samples per call.
+    Without the ridge (it lifts the objective by 1e-7 relative at the smallest gamma)
+    the objectives agree to 1e-12.
+    """
+    pts, idx, targets, _ = _outlier_problem(rng, frames=2)
+    sdm = SparseDeformableModel(pts, neighbors=10, ridge=0.0)
+    gamma = factor * sdm.default_gamma()
+    fit = sdm.fit(idx, targets, method="l1l2", gamma=gamma, tol=1e-10, max_iter=100_000)
+    assert fit.converged
+    value = 0.0
+    for f in range(2):
+        ref_value, ref_pos = _cvxpy_reference(pts, idx, targets[f], sdm, "l1l2", 1.0, gamma,
+                                              None, False)
+        np.testing.assert_allclose(fit.positions[f], ref_pos, rtol=0, atol=2e-4)
+        value += ref_value
+    assert fit.energy[-1] == pytest.approx(value, rel=1e-8)
+
+
+@pytest.mark.parametrize("factor", [0.2, 1.0, 20.0], ids=lambda f: f"lam_x{f}")
+def test_l1_on_a_factorization_at_another_lam_solves_eq4(rng, factor):
+    """Eq. 4 with weight lam on a system factorized at lambda = 1 (the ADMM penalty)."""
+    pts, idx, targets, sdm = _outlier_problem(rng)
+    lam = factor * sdm.default_gamma()
+    system = sdm.system(idx)
+    fit = sdm.fit(idx, targets[0], method="l1", lam=lam, system=system, tol=1e-9,
+                  max_iter=100_000)
+    ref_value, ref_pos = _cvxpy_reference(pts, idx, targets[0], sdm, "l1", lam, None, None,
+                                          False)
+    assert fit.converged and system.lam == 1.0 and fit.lam == lam
+    assert abs(fit.energy[-1] - ref_value) <= 1e-6 * ref_value
+    assert np.abs(fit.positions - ref_pos).max() < 1e-4
+
+
+@pytest.mark.parametrize("method", ["ldm", "l1l2"])
+def test_system_at_another_lam_is_refused_but_for_l1(problem, method):
+    pts, idx = problem
+    sdm = SparseDeformableModel(pts)
+    system = sdm.system(idx, lam=2.0)
+    with pytest.raises(InputError, match="factorized with lam = 2"):
+        sdm.fit(idx, pts[idx], method=method, lam=1.0, system=system)
+    assert sdm.fit(idx, pts[idx], method=method, system=system).lam == 2.0
+
+
 # --------------------------------------------------------------------------- acceptance 3
 
 

@@ -157,7 +157,7 @@ class SparseDeformableModel:
         targets: np.ndarray,
         *,
         method: Method = "l1l2",
-        lam: float = 1.0,
+        lam: float | None = None,
         gamma: float | None = None,
         basis: np.ndarray | None = None,
         group: bool = False,
@@ -177,8 +177,9 @@ class SparseDeformableModel:
             sample.  With ``basis`` only the observed components matter.
         method : {"ldm", "l1", "l1l2"}, default "l1l2"
             Eq. 3, Eq. 4 or Eq. 5 of the paper.
-        lam : float, default 1.0
-            Stiffness weight ``lambda`` of the external energy (> 0).
+        lam : float, optional
+            Weight ``lambda`` of the external energy (> 0); default the
+            ``lam`` of ``system``, or 1.0 without one.
         gamma : float, optional
             Sparsity weight of Eq. 5 (mm, >= 0); default one tenth of the median
             neighbour distance.  Only for ``l1l2``.
@@ -200,7 +201,12 @@ class SparseDeformableModel:
             Iteration cap (default 500 for ``l1l2``, 5000 for ``l1``).
         system : NormalSystem, optional
             A factorization from :meth:`system` with the same control set,
-            ``lam`` and ``basis`` (then those arguments are not re-checked).
+            ``lam`` and ``basis`` (then the control set and basis are not
+            re-checked).  For ``l1`` its ``lam`` may differ from ``lam``: Eq. 4
+            is then solved with weight ``lam`` and the factorization's ``lam``
+            is the ADMM penalty ``rho / 2``, which sets only the speed (for a
+            small ``lam`` a penalty about 10 x ``lam`` takes far fewer
+            iterations than ``rho / 2 = lam``; :func:`~.iterations.solve_l1`).
 
         Returns
         -------
@@ -215,9 +221,11 @@ class SparseDeformableModel:
         if system is None:
             n_rhs = 1 if np.ndim(targets) == 2 else len(targets)
             dense = None if basis is not None else _dense_pays(method, n_rhs, len(control_idx))
-            system = self.system(control_idx, lam=lam, basis=basis, dense=dense)
+            system = self.system(control_idx, lam=1.0 if lam is None else lam, basis=basis,
+                                 dense=dense)
         elif not np.array_equal(system.control_idx, control_idx):
             raise InputError("system was factorized for another control_idx; pass the same one")
+        lam = _data_weight(system, method, lam)
         weight = self._observation_weights(system, valid, targets)
         Y, single = self._observed_displacements(system, system.control_idx, targets, weight)
         tol = _check_positive(tol, "tol")
@@ -233,8 +241,9 @@ class SparseDeformableModel:
             elif method == "l1l2":
                 sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters)
             else:
-                sol = solve_l1(system, Y, weight, groups, tol=tol, max_iter=iters)
-            return self._package(system, sol, Y, single, method, g)
+                sol = solve_l1(system, Y, weight * (lam / system.lam), groups, tol=tol,
+                               max_iter=iters)
+            return self._package(system, sol, Y, single, method, lam, g)
 
     # -- helpers ---------------------------------------------------------------
     @staticmethod
@@ -282,6 +291,7 @@ class SparseDeformableModel:
         Y: np.ndarray,
         single: bool,
         method: str,
+        lam: float,
         gamma: float,
     ) -> Fit:
         positions = self.points + system.displacements(sol.S)
@@ -299,7 +309,7 @@ class SparseDeformableModel:
             energy=sol.energy,
             converged=sol.converged,
             method=method,
-            lam=system.lam,
+            lam=lam,
             gamma=gamma,
         )
 
@@ -350,6 +360,19 @@ def _dense_pays(method: str, n_rhs: int, m: int) -> bool | None:
     """
     iterations = {"ldm": 1, "l1l2": 30, "l1": 150}.get(method, 30)
     return None if 3 * n_rhs * iterations >= m else False
+
+
+def _data_weight(system: NormalSystem, method: str, lam: float | None) -> float:
+    """``lam`` of a fit on ``system``: its own, or any for ``l1`` (then the ADMM penalty)."""
+    if lam is None:
+        return system.lam
+    lam = _check_positive(lam, "lam")
+    if method != "l1" and lam != system.lam:
+        raise InputError(
+            f"system was factorized with lam = {system.lam:g}, not {lam:g}: pass that lam or "
+            f"no system (only method='l1' runs on a factorization at another lam)"
+        )
+    return lam
 
 
 def _group_starts(obs_point: np.ndarray) -> np.ndarray:

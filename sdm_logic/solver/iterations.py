@@ -218,8 +218,13 @@ def solve_l1(
     ``||z - z_prev||`` both fall below ``tol / 100`` relative to the size of
     the observations: measured against a conic solver, this leaves a relative
     objective error of about ``tol / 25``.  ``weight`` (broadcastable to
-    ``Y``) is 1 for observed and 0 for missing entries, which then carry no
-    data term.
+    ``Y``) scales the data term of every entry: Eq. 4 with weight ``lam_1``
+    on observed entries is ``weight = lam_1 / lam`` there and 0 on missing
+    ones (no data term).  So any ``lam_1`` runs on one factorization, whose
+    ``lam`` is then only the initial penalty; it sets the speed, not the
+    minimiser (measured in ``benchmarks/README.md``, "Validation solver":
+    ``lam_1 = 0.053`` mm took 5413 iterations at ``rho / 2 = lam_1`` and
+    848 at ``rho / 2 = 0.5`` over the quick ``sdm validate``).
     """
     lam = system.lam
     mu, predict = lam, system.predict

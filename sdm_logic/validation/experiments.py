@@ -10,17 +10,16 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..solver import METHODS, SparseDeformableModel
-from .fast import admm_l1, fista_l1l2
 from .synthetic import LVShape, Perturbation, SyntheticLV, _draw, _Draws, synthetic_lv
 
 __all__ = ["ValidationSettings", "Experiment", "ValidationResult", "run_validation"]
 
 L1_ADMM_PENALTY = 0.5
-"""``rho / 2`` of SDM-L1's ADMM (dimensionless, like ``lam``; it sets only the
-speed).  Measured on experiment (b), 1000 samples at sigma = 0, 0.1, 0.2 and
-0.4 x the neighbour distance: 362 iterations in all, against 577 at 1 (the
-factorization of LDM and SDM-L1+L2); ``rho / 2 = l1_lam`` (the solver's
-choice, 0.05 mm) took about 400 per setting (50 samples)."""
+"""``rho / 2`` of SDM-L1's ADMM: the ``lam`` of the factorization SDM-L1 runs on
+(dimensionless, like ``lam``; it sets only the speed).  Measured on experiment
+(b), 1000 samples at sigma = 0, 0.1, 0.2 and 0.4 x the neighbour distance: 362
+iterations in all, against 577 at 1 (the factorization of LDM and SDM-L1+L2);
+``rho / 2 = l1_lam`` (0.05 mm) took about 400 per setting (50 samples)."""
 
 
 def _default_gamma_factors() -> tuple[float, ...]:
@@ -71,11 +70,9 @@ class ValidationSettings:
     max_iter : int
         Iteration cap of SDM-L1 and SDM-L1+L2.
     accelerated : bool
-        Solve SDM-L1+L2 with :func:`~sdm_logic.validation.fast.fista_l1l2` (same
-        minimiser, far fewer iterations at small ``gamma``) and SDM-L1 with
-        :func:`~sdm_logic.validation.fast.admm_l1` (same minimiser, ADMM penalty
-        :data:`L1_ADMM_PENALTY` from a second factorization) instead of
-        :meth:`~sdm_logic.solver.SparseDeformableModel.fit`.
+        Solve SDM-L1 on a second factorization at :data:`L1_ADMM_PENALTY`
+        (same minimiser, ADMM penalty ``rho / 2`` = that value: far fewer
+        iterations) instead of one at ``l1_lam`` (``rho / 2 = l1_lam``).
     shape : LVShape
     perturbation : Perturbation
     """
@@ -290,32 +287,21 @@ class _Runner:
         gamma: float | None = None,
     ) -> np.ndarray:
         s = self.settings
-        if method == "l1l2" and s.accelerated:
-            positions, _, n_iter, converged = fista_l1l2(
-                self.system, self.sdm.points, targets, gamma, tol=s.tol, max_iter=s.max_iter
-            )
-        elif method == "l1" and s.accelerated:
-            positions, n_iter, converged = admm_l1(
-                self.l1_system,
-                self.sdm.points,
-                targets,
-                self.l1_lam,
-                tol=s.tol,
-                max_iter=s.max_iter,
-            )
-        else:
-            lam = self.l1_lam if method == "l1" else s.lam
-            fit = self.sdm.fit(
-                self.lv.control_idx,
-                targets,
-                method=method,
-                lam=lam,
-                gamma=gamma,
-                system=self.system if lam == s.lam else None,
-                tol=s.tol,
-                max_iter=s.max_iter,
-            )
-            positions, n_iter, converged = fit.positions, fit.n_iter, fit.converged
+        lam = self.l1_lam if method == "l1" else s.lam
+        system = self.system if lam == s.lam else None
+        if method == "l1" and s.accelerated:
+            system = self.l1_system
+        fit = self.sdm.fit(
+            self.lv.control_idx,
+            targets,
+            method=method,
+            lam=lam,
+            gamma=gamma,
+            system=system,
+            tol=s.tol,
+            max_iter=s.max_iter,
+        )
+        positions, n_iter, converged = fit.positions, fit.n_iter, fit.converged
         ev = self.lv.evaluation_idx
         err = np.linalg.norm(positions[:, ev] - draws.truth[:, ev], axis=2).mean(axis=1)
         ex.n_iter.setdefault(method, []).append(n_iter)
