@@ -204,9 +204,10 @@ class SparseDeformableModel:
             ``lam`` and ``basis`` (then the control set and basis are not
             re-checked).  For ``l1`` its ``lam`` may differ from ``lam``: Eq. 4
             is then solved with weight ``lam`` and the factorization's ``lam``
-            is the ADMM penalty ``rho / 2``, which sets only the speed (for a
-            small ``lam`` a penalty about 10 x ``lam`` takes far fewer
-            iterations than ``rho / 2 = lam``; :func:`~.iterations.solve_l1`).
+            is the ADMM penalty ``rho / 2``, which sets only the speed (the
+            validation's SDM-L1, ``lam = 0.053`` mm, takes 6x fewer iterations
+            at ``rho / 2 = 0.5`` than at ``rho / 2 = lam``; see
+            :func:`~sdm_logic.solver.iterations.solve_l1`).
 
         Returns
         -------
