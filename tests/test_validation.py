@@ -1,4 +1,4 @@
-"""Tests of the synthetic validation (Sec. 3.1, Fig. 2): data, solver use, findings, outputs."""
+"""Tests of the synthetic validation (Sec. 3.1, Fig. 2): data, fast path, findings, outputs."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from sdm_logic.validation import (
     synthetic_lv,
     write_validation,
 )
+from sdm_logic.validation.fast import fista_l1l2
 from sdm_logic.validation.synthetic import _draw
 
 FINDINGS_SAMPLES = 20
@@ -124,7 +125,7 @@ def test_noise_and_nested_gross_errors():
     np.testing.assert_allclose(draws.targets(lv.control_idx, 0.0, 0), clean)
 
 
-# --------------------------------------------------------------------------- solver use
+# --------------------------------------------------------------------------- fast path
 
 
 @pytest.fixture(scope="module")
@@ -135,6 +136,36 @@ def small():
     d = sdm.graph.median_distance
     draws = _draw(lv, 6, 8, d, Perturbation(), np.random.SeedSequence(5))
     return lv, sdm, system, draws.targets(lv.control_idx, 0.1 * d, 8)
+
+
+@pytest.mark.parametrize("factor", [0.03, 0.3, 3.0, 30.0], ids=lambda f: f"gamma_x{f}")
+def test_fista_reaches_the_minimiser_of_fit(small, factor):
+    """Same positions and Eq. 5 objective as the solver's alternation run to 1e-10."""
+    lv, sdm, system, targets = small
+    gamma = factor * sdm.default_gamma()
+    pos, out, _, converged = fista_l1l2(
+        system, sdm.points, targets, gamma, tol=1e-7, max_iter=20000
+    )
+    ref = sdm.fit(
+        lv.control_idx,
+        targets,
+        method="l1l2",
+        gamma=gamma,
+        system=system,
+        tol=1e-10,
+        max_iter=100000,
+    )
+    assert converged and ref.converged
+    np.testing.assert_allclose(pos, ref.positions, rtol=0, atol=2e-4)
+
+    def objective(e):
+        Y = (targets - sdm.points[lv.control_idx]).transpose(1, 2, 0).reshape(-1, len(targets))
+        S = Y + e.transpose(1, 2, 0).reshape(Y.shape)
+        return float(
+            (system.quadratic_min(S, system.predict(S)) + gamma * np.abs(S - Y).sum(0)).sum()
+        )
+
+    assert objective(out) == pytest.approx(objective(ref.outliers), rel=1e-8)
 
 
 @pytest.mark.parametrize("factor", [0.2, 1.0, 20.0], ids=lambda f: f"lam_x{f}")

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..solver import METHODS, SparseDeformableModel
+from .fast import fista_l1l2
 from .synthetic import LVShape, Perturbation, SyntheticLV, _draw, _Draws, synthetic_lv
 
 __all__ = ["ValidationSettings", "Experiment", "ValidationResult", "run_validation"]
@@ -70,9 +71,12 @@ class ValidationSettings:
     max_iter : int
         Iteration cap of SDM-L1 and SDM-L1+L2.
     accelerated : bool
-        Solve SDM-L1 on a second factorization at :data:`L1_ADMM_PENALTY`
-        (same minimiser, ADMM penalty ``rho / 2`` = that value: far fewer
-        iterations) instead of one at ``l1_lam`` (``rho / 2 = l1_lam``).
+        Solve SDM-L1+L2 with :func:`~sdm_logic.validation.fast.fista_l1l2`
+        (same minimiser, fewer iterations) and SDM-L1 on a second
+        factorization at :data:`L1_ADMM_PENALTY` (same minimiser, ADMM
+        penalty ``rho / 2`` = that value: far fewer iterations) instead of
+        :meth:`~sdm_logic.solver.SparseDeformableModel.fit` on the factorization
+        at ``lam`` and one at ``l1_lam`` (``rho / 2 = l1_lam``).
     shape : LVShape
     perturbation : Perturbation
     """
@@ -287,6 +291,26 @@ class _Runner:
         gamma: float | None = None,
     ) -> np.ndarray:
         s = self.settings
+        if method == "l1l2" and s.accelerated:
+            positions, _, n_iter, converged = fista_l1l2(
+                self.system, self.sdm.points, targets, gamma, tol=s.tol, max_iter=s.max_iter
+            )
+        else:
+            positions, n_iter, converged = self._fit(method, targets, gamma)
+        ev = self.lv.evaluation_idx
+        err = np.linalg.norm(positions[:, ev] - draws.truth[:, ev], axis=2).mean(axis=1)
+        ex.n_iter.setdefault(method, []).append(n_iter)
+        ex.converged.setdefault(method, []).append(bool(converged))
+        if self.bar is not None:
+            self.bar.update(1)
+        return err
+
+
+    def _fit(
+        self, method: str, targets: np.ndarray, gamma: float | None
+    ) -> tuple[np.ndarray, int, bool]:
+        """Positions, iterations and convergence of ``SparseDeformableModel.fit``."""
+        s = self.settings
         lam = self.l1_lam if method == "l1" else s.lam
         system = self.system if lam == s.lam else None
         if method == "l1" and s.accelerated:
@@ -301,14 +325,7 @@ class _Runner:
             tol=s.tol,
             max_iter=s.max_iter,
         )
-        positions, n_iter, converged = fit.positions, fit.n_iter, fit.converged
-        ev = self.lv.evaluation_idx
-        err = np.linalg.norm(positions[:, ev] - draws.truth[:, ev], axis=2).mean(axis=1)
-        ex.n_iter.setdefault(method, []).append(n_iter)
-        ex.converged.setdefault(method, []).append(bool(converged))
-        if self.bar is not None:
-            self.bar.update(1)
-        return err
+        return fit.positions, fit.n_iter, fit.converged
 
 
 def _n_fits(s: ValidationSettings) -> int:
