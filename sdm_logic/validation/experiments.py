@@ -305,7 +305,6 @@ class _Runner:
             self.bar.update(1)
         return err
 
-
     def _fit(
         self, method: str, targets: np.ndarray, gamma: float | None
     ) -> tuple[np.ndarray, int, bool]:
