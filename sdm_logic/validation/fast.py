@@ -11,7 +11,8 @@ changes only how fast the unique minimiser is reached.
 Measured side by side in one process (``benchmarks/README.md``, "Validation
 solver"; ``tol = 1e-4``, 2 cores at load 10-15): on the full ``sdm validate``
 workload (59 calls x 1000 samples, one run) 397 s here against 650 s for
-``fit``, and its 29 L1+L2 calls on an idle machine 57 s against 136 s;
+``fit``; its 29 L1+L2 calls on an idle machine 62.6 s against 137.6 s
+(medians of 3; 1367 against 1831 iterations);
 1034 against 1330 iterations on 10 samples, 1183 against 1579 on 50
 (where ``fit``, which keeps BLAS to one thread, was faster in wall time:
 10.0 s against 16.5 s); on one sample of pipeline size (n = 4531) 16 against
