@@ -20,7 +20,7 @@ from sdm_logic.validation import (
     synthetic_lv,
     write_validation,
 )
-from sdm_logic.validation.fast import admm_l1, fista_l1l2
+from sdm_logic.validation.fast import fista_l1l2
 from sdm_logic.validation.synthetic import _draw
 
 FINDINGS_SAMPLES = 20
@@ -169,11 +169,14 @@ def test_fista_reaches_the_minimizer_of_fit(small, factor):
 
 
 @pytest.mark.parametrize("factor", [0.2, 1.0, 20.0], ids=lambda f: f"lam_x{f}")
-def test_admm_l1_on_the_shared_factorization_solves_eq4(small, factor):
+def test_l1_on_the_shared_factorization_solves_eq4(small, factor):
     """Eq. 4 with weight lam on a system factorized at lambda = 1 equals ``fit`` at lam."""
     lv, sdm, system, targets = small
     lam = factor * sdm.default_gamma()
-    pos, _, converged = admm_l1(system, sdm.points, targets, lam, tol=1e-8, max_iter=100000)
+    shared = sdm.fit(
+        lv.control_idx, targets, method="l1", lam=lam, system=system, tol=1e-8, max_iter=100000
+    )
+    pos, converged = shared.positions, shared.converged
     ref = sdm.fit(lv.control_idx, targets, method="l1", lam=lam, tol=1e-8, max_iter=100000)
     assert converged and ref.converged and system.lam == 1.0
     np.testing.assert_allclose(pos, ref.positions, rtol=0, atol=1e-4)

@@ -1,18 +1,24 @@
-"""Fast path of the validation: SDM-L1+L2 and SDM-L1 solved faster for many samples.
+"""Fast path of the validation: SDM-L1+L2 solved for many samples at once.
 
-Kept apart from the solver on purpose: it computes exactly what
-:meth:`~sdm_logic.solver.SparseDeformableModel.fit` computes (tested against
-it in ``tests/test_validation.py``) and exists only because Fig. 2 needs
-thousands of samples per setting.
+Kept beside the solver on the strength of a measurement: it computes what
+:meth:`~sdm_logic.solver.SparseDeformableModel.fit` computes (the same
+minimizer, tested against it in ``tests/test_validation.py``) but stops
+earlier at the same ``tol`` and takes no energy per iteration.
+:func:`fista_l1l2` solves Eq. 5 by accelerated proximal gradient (FISTA with
+adaptive restart).  Its step is the paper's alternation step; the momentum
+changes only how fast the unique minimizer is reached.
 
-- :func:`fista_l1l2` solves Eq. 5 by accelerated proximal gradient (FISTA with
-  adaptive restart) instead of the plain alternation of Eq. 6-8.  Its step is
-  the paper's alternation step; the momentum changes only how fast the unique
-  minimizer is reached, which matters for small ``gamma`` where the plain
-  scheme needs thousands of iterations.
-- :func:`admm_l1` solves Eq. 4 with any weight ``lam`` by the solver's own
-  ADMM, with the penalty taken from the factorization it is given instead of
-  from ``lam`` (the solver's ``rho / 2 = lam`` is slow for small ``lam``).
+Measured side by side in one process (``benchmarks/README.md``, "Validation
+solver"; ``tol = 1e-4``, 2 cores at load 10-15): on the full ``sdm validate``
+workload (59 calls x 1000 samples, one run) 397 s here against 650 s for
+``fit``; its 29 L1+L2 calls on an idle machine 62.6 s against 137.6 s
+(medians of 3; 1367 against 1831 iterations);
+1034 against 1330 iterations on 10 samples, 1183 against 1579 on 50
+(where ``fit``, which keeps BLAS to one thread, was faster in wall time:
+10.0 s against 16.5 s); on one sample of pipeline size (n = 4531) 16 against
+28 iterations, 1.3-1.7x faster, as close to a ``tol = 1e-10`` solution.
+SDM-L1 needs no twin: ``fit(method="l1")`` runs on a factorization at
+another ``lam`` (the ADMM penalty, :data:`~.experiments.L1_ADMM_PENALTY`).
 """
 
 from __future__ import annotations
@@ -20,9 +26,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..solver import NormalSystem
-from ..solver.iterations import shrink, solve_l1
+from ..solver.iterations import shrink
 
-__all__ = ["fista_l1l2", "admm_l1"]
+__all__ = ["fista_l1l2"]
 
 
 def _observations(system: NormalSystem, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -99,55 +105,3 @@ def fista_l1l2(
         e, t = e_new, t_new
     outliers = np.transpose(e.reshape(-1, 3, e.shape[1]), (2, 0, 1))
     return points + system.displacements(Y + e), outliers, n_iter, converged
-
-
-def admm_l1(
-    system: NormalSystem,
-    points: np.ndarray,
-    targets: np.ndarray,
-    lam: float,
-    *,
-    tol: float,
-    max_iter: int,
-) -> tuple[np.ndarray, int, bool]:
-    """Positions minimizing Eq. 4, ``||K T||^2 + lam ||D_c T - V'_c||_1``, for many samples.
-
-    ADMM on ``z = D_c T - V'_c`` with penalty ``rho`` has the T-step
-    ``min ||K T||^2 + (rho / 2) ||D_c T - V'_c - z + u||^2`` and the z-step
-    ``shrink(., lam / rho)``.  :func:`~sdm_logic.solver.iterations.solve_l1`
-    takes ``rho / 2`` from the factorization's stiffness ``system.lam``, so
-    giving it the entry weight ``lam / system.lam`` solves Eq. 4 with weight
-    ``lam`` and ``rho / 2 = system.lam`` (same minimizer; the penalty only sets
-    the speed: see :data:`~sdm_logic.validation.experiments.L1_ADMM_PENALTY`).
-
-    Parameters
-    ----------
-    system : NormalSystem
-        Factorized system of a fully observed control set (any ``lam``).
-    points : ndarray of shape (n, 3)
-        Reference positions, mm.
-    targets : ndarray of shape (S, m, 3)
-        Observed control positions, mm.
-    lam : float
-        Weight of the L1 term of Eq. 4, mm (> 0).
-    tol : float
-        Relative tolerance (the solver's ADMM stopping rule).
-    max_iter : int
-        Iteration cap.
-
-    Returns
-    -------
-    positions : ndarray of shape (S, n, 3)
-        Deformed positions, mm.
-    n_iter : int
-        Iterations run.
-    converged : bool
-        Whether the stopping rule was met.
-
-    References
-    ----------
-    Yu et al., IPMI 2013, Eq. 4; Boyd et al., Found. Trends Mach. Learn. 2011, Sec. 6.
-    """
-    Y = _observations(system, points, targets)
-    sol = solve_l1(system, Y, lam / system.lam, None, tol=tol, max_iter=max_iter)
-    return points + system.displacements(sol.S), len(sol.energy), sol.converged
