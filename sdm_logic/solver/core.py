@@ -366,7 +366,7 @@ def _data_weight(system: NormalSystem, method: str, lam: float | None) -> float:
     """``lam`` of a fit on ``system``: its own, or any for ``l1`` (then the ADMM penalty)."""
     if lam is None:
         return system.lam
-    lam = _check_positive(lam, "lam")
+    lam = check_positive(lam, "lam")
     if method != "l1" and lam != system.lam:
         raise InputError(
             f"system was factorized with lam = {system.lam:g}, not {lam:g}: pass that lam or "
