@@ -16,19 +16,15 @@ Options: ``--studies default,snr8,...`` (names as printed), ``--seed 0``.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
 from sdm_logic.demo import score, truth_curves
 from sdm_logic.phantom import PhantomParameters, simulate, variant_parameters
 from sdm_logic.pipeline import compare_methods
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_quality import _shuffled, _untagged_from  # noqa: E402  (the tests' corruptions)
+from sdm_logic.testing import shuffled_frames, untagged_from
 
 BASE = PhantomParameters()
 STUDIES = {
@@ -46,9 +42,10 @@ STUDIES = {
 def _study(name: str, seed: int):
     phantom = simulate(STUDIES[name], seed=seed)
     if name.startswith("shuffled"):
-        return phantom, _shuffled(phantom.study, seed=int(name[-1])), False
+        return phantom, shuffled_frames(phantom.study, seed=int(name[-1])), False
     if name == "untagged":
-        return phantom, _untagged_from(phantom.study, max(1, phantom.es_frame // 2)), False
+        return phantom, untagged_from(phantom.study, max(1, phantom.es_frame // 2),
+                                      BASE.tag_spacing / BASE.pixel_spacing), False
     return phantom, phantom.study, True
 
 

@@ -6,16 +6,12 @@ Prints medians of several runs of :func:`sdm_logic.strain.deformation_gradients`
 
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_strain import make_lv_model, twist  # noqa: E402
-
-from sdm_logic.strain import compute, curves, deformation_gradients  # noqa: E402
+from sdm_logic.strain import compute, curves, deformation_gradients
+from sdm_logic.testing import make_lv_model, twist
 
 
 def median_time(fn, runs: int = 5) -> float:

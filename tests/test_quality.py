@@ -7,7 +7,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy import ndimage
 
 from sdm_logic.cli import main
 from sdm_logic.errors import InputError, ParameterError
@@ -16,6 +15,7 @@ from sdm_logic.pipeline import SDMParameters, analyze
 from sdm_logic.quality import QualityThresholds, assess, gross_error_flags
 from sdm_logic.report import write_summary
 from sdm_logic.tagging import ControlTracks
+from sdm_logic.testing import shuffled_frames, untagged_from
 
 NAMES = ["SA1", "SA2", "LA1"]
 F, PER_PLANE = 9, 20
@@ -182,23 +182,9 @@ SMALL = PhantomParameters(image_size=(72, 72), n_frames=8, n_sa=4, supersampling
 FAST = SDMParameters(dense_spacing=None)  # tag points only: the same verdict logic, 3x faster
 
 
-def _shuffled(study, seed=0):
-    """Frames after ED in a seeded random order."""
-    rng = np.random.default_rng(seed)
-    order = np.r_[0, 1 + rng.permutation(study.n_frames - 1)]
-    assert not np.array_equal(order, np.arange(study.n_frames))
-    return replace(study, planes=[replace(p, images=p.images[order]) for p in study.planes])
-
-
 def _untagged_from(study, start):
     """Tags blurred away from frame ``start`` on (Gaussian of one tag period: tags < 1e-8)."""
-    sigma = SMALL.tag_spacing / SMALL.pixel_spacing  # pixels
-    planes = []
-    for p in study.planes:
-        images = p.images.copy()
-        images[start:] = ndimage.gaussian_filter(images[start:], (0, sigma, sigma))
-        planes.append(replace(p, images=images))
-    return replace(study, planes=planes)
+    return untagged_from(study, start, SMALL.tag_spacing / SMALL.pixel_spacing)
 
 
 @pytest.fixture(scope="module")
@@ -212,7 +198,7 @@ def test_small_phantom_is_good(small):
 
 
 def test_shuffled_frames_are_never_good(small):
-    q = analyze(_shuffled(small.study), FAST).quality
+    q = analyze(shuffled_frames(small.study), FAST).quality
     assert q.verdict != "good"
     assert q.reasons and q.questionable_frames
 

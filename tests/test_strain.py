@@ -1,20 +1,17 @@
 """Tests of sdm_logic.strain: gradients and strain on analytic motions, AHA segments, curves.
 
-``make_lv_model`` builds a thick-walled LV-like point cloud with the fields of a
-MeshlessModel; test_vtkio.py and test_report.py reuse it.
+The analytic LV (``make_lv_model``) and ``twist`` are in ``sdm_logic.testing``;
+test_vtkio.py and test_report.py reuse them through this module.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
-import pyvista as pv
-from scipy.spatial import Delaunay
 
 from sdm_logic.errors import GeometryError, GraphError, InputError
 from sdm_logic.graph import NeighborGraph, build_graph
+from sdm_logic.model import MeshlessModel
 from sdm_logic.strain import (
     COMPONENTS,
     Strain,
@@ -26,88 +23,12 @@ from sdm_logic.strain import (
     green_lagrange,
     to_cardiac,
 )
-
-A_IN, C_IN, A_OUT, C_OUT = 2.2, 6.0, 3.4, 7.2  # mm: semi-axes of the endo / epi spheroids
-
-
-def rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Right-handed rotation matrices about unit ``axis`` by ``angle`` (rad), shape (..., 3, 3)."""
-    k = np.asarray(axis, float) / np.linalg.norm(axis)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    a = np.asarray(angle, float)[..., None, None]
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
-
-
-def oblique_rotation() -> np.ndarray:
-    """Rotation taking +z to a typical LPS apex->base direction (right, posterior, superior)."""
-    target = np.array([-0.45, 0.35, 0.82])
-    target /= np.linalg.norm(target)
-    axis = np.cross([0.0, 0, 1], target)
-    return rotation(axis, np.arccos(target[2]))
-
-
-def in_wall(p: np.ndarray) -> np.ndarray:
-    """Inside the truncated thick-walled spheroid (local frame: base z = 0, apex z = -C_OUT)."""
-    rho2 = p[..., 0] ** 2 + p[..., 1] ** 2
-    outer = rho2 / A_OUT**2 + p[..., 2] ** 2 / C_OUT**2 <= 1
-    inner = rho2 / A_IN**2 + p[..., 2] ** 2 / C_IN**2 < 1
-    return outer & ~inner & (p[..., 2] <= 0)
-
-
-@dataclass
-class LVModel:
-    """The MeshlessModel fields strain/vtkio/report use (``ModelLike``, ``GridModel``)."""
-
-    points: np.ndarray
-    control_idx: np.ndarray
-    graph: NeighborGraph
-    cells: np.ndarray
-    endo: pv.PolyData
-    epi: pv.PolyData
-    apex: np.ndarray
-    base_center: np.ndarray
-    long_axis: np.ndarray
-    spacing: float
-
-
-def _surface(a: float, c: float, R: np.ndarray, origin: np.ndarray) -> pv.PolyData:
-    surf = pv.ParametricEllipsoid(a, a, c, u_res=36, v_res=24).clip("z", invert=True)
-    surf = surf.triangulate().clean()
-    surf.points = surf.points.astype(float) @ R.T + origin
-    return surf
-
-
-def make_lv_model(spacing: float = 0.45, *, seed: int = 0, oblique: bool = True) -> LVModel:
-    """Jittered-lattice LV wall, tetrahedra of its Delaunay mesh inside the wall, surfaces."""
-    rng = np.random.default_rng(seed)
-    g = np.arange(-A_OUT - spacing, A_OUT + spacing, spacing)
-    z = np.arange(-C_OUT - spacing, 0 + 1e-9, spacing)
-    local = np.stack(np.meshgrid(g, g, z, indexing="ij"), -1).reshape(-1, 3)
-    local = local + rng.uniform(-0.2, 0.2, local.shape) * spacing
-    local = local[in_wall(local)]
-    tets = Delaunay(local).simplices
-    tets = tets[in_wall(local[tets].mean(axis=1))]
-    R = oblique_rotation() if oblique else np.eye(3)
-    origin = np.array([10.0, -5.0, 3.0])
-    points = local @ R.T + origin
-    return LVModel(
-        points=points,
-        control_idx=np.arange(0, len(points), 7),
-        graph=build_graph(points, neighbors=12),
-        cells=tets,
-        endo=_surface(A_IN, C_IN, R, origin),
-        epi=_surface(A_OUT, C_OUT, R, origin),
-        apex=origin + R @ [0, 0, -C_OUT],
-        base_center=origin.copy(),
-        long_axis=R[:, 2].copy(),
-        spacing=spacing,
-    )
-
-
-def twist(X: np.ndarray, apex: np.ndarray, axis: np.ndarray, kappa: float) -> np.ndarray:
-    """Pure twist about the long axis: rotation by ``kappa * s`` at ``s`` mm above the apex."""
-    s = (X - apex) @ axis
-    return apex + np.einsum("nij,nj->ni", rotation(axis, kappa * s), X - apex)
+from sdm_logic.testing import (
+    make_lv_model,
+    oblique_rotation,
+    rotation,
+    twist,
+)
 
 
 def expected_cardiac(E: np.ndarray, X: np.ndarray, apex: np.ndarray, axis: np.ndarray):
@@ -124,7 +45,7 @@ def expected_cardiac(E: np.ndarray, X: np.ndarray, apex: np.ndarray, axis: np.nd
 
 
 @pytest.fixture(scope="module")
-def lv() -> LVModel:
+def lv() -> MeshlessModel:
     return make_lv_model()
 
 
