@@ -53,8 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--tag-angles", nargs="+", metavar="[PLANE:]DEG,DEG|DEG|stripe|grid",
-        help="tag normal angles, degrees in the image axes (README), for all planes or per "
-             "plane/kind, e.g. SA:45,-45 LA1:0,90 LA2:stripe; default: detected",
+        help="tag normal angles, degrees in the image axes (docs/tagging.md), for all planes "
+             "or per plane/kind, e.g. SA:45,-45 LA1:0,90 LA2:stripe; default: detected",
     )
     _solver_options(run)
     _study_options(run)
@@ -114,7 +114,8 @@ def _preset_parameters(args: argparse.Namespace, key: str) -> dict:
 def _solver_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=["ldm", "l1", "l1l2"], default="l1l2")
     p.add_argument(
-        "--lam", type=float, default=None, help="stiffness weight lambda (default 10, see README)"
+        "--lam", type=float, default=None,
+        help="stiffness weight lambda (default 10, see docs/solver.md)",
     )
     p.add_argument("--gamma", type=float, default=None, help="sparsity weight gamma, mm")
     p.add_argument("--group", action="store_true", help="group sparsity per control point")
