@@ -20,9 +20,6 @@ outside the tetrahedra (the fitted surface and the cells need not agree
 exactly) takes the value at the closest point of the closest tetrahedron.  The
 weights are computed once on the ED configuration (material points) and
 applied to every frame's displacement and strain.
-
-Output folders are written atomically with :func:`~sdm_logic.folders.atomic_output_dir`
-(re-exported here).
 """
 
 from __future__ import annotations
@@ -38,11 +35,9 @@ import pyvista as pv
 
 from ._checks import check_points, check_shape
 from .errors import InputError, OutputError
-from .folders import atomic_output_dir
 from .strain import COMPONENTS, Strain
 
 __all__ = [
-    "atomic_output_dir",
     "frame_grid",
     "interpolation_weights",
     "read_series",
