@@ -12,9 +12,9 @@ from test_strain import make_lv_model, twist
 from vtk.util.numpy_support import vtk_to_numpy
 
 from sdm_logic.errors import InputError, OutputError
+from sdm_logic.folders import atomic_output_dir
 from sdm_logic.strain import COMPONENTS, compute
 from sdm_logic.vtkio import (
-    atomic_output_dir,
     frame_grid,
     interpolation_weights,
     surface_series,
