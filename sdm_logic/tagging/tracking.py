@@ -36,7 +36,7 @@ from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
-__all__ = ["ControlTracks", "TrackingOptions", "track_plane", "track_study"]
+__all__ = ["ControlTracks", "track_plane", "track_study"]
 
 _CONVERGED = 0.35  # rad: largest phase residual of a found point
 _NEIGHBORS = 12
