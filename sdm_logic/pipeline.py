@@ -21,7 +21,7 @@ from ._checks import check_choice, check_dense_spacing, check_nonnegative, check
 from .errors import CancelledError, InputError, ParameterError
 from .imageio import CineStudy
 from .model import MeshlessModel, build_model
-from .quality import QualityReport, assess, gross_error_flags
+from .quality import QualityReport, assess, explained_losses, gross_error_flags
 from .solver import METHODS, Fit, Method, SparseDeformableModel
 from .strain import Strain, StrainCurves, compute, curves
 from .tagging import (
@@ -199,18 +199,30 @@ class AnalysisResult:
 
     @cached_property
     def quality(self) -> QualityReport:
-        """Quality verdict: lost tracks, gross errors, phase residuals, solver convergence."""
-        fit, tracks, used = self.fit, self.tracks, self.used
+        """Quality verdict: lost tracks, gross errors, phase residuals, solver convergence.
+
+        Lost tracks whose material the fit moved out of their slice, where the
+        crossing planes observe that motion, are explained, not counted
+        (:func:`sdm_logic.quality.explained_losses`).
+        """
+        fit, tracks, used, ctrl = self.fit, self.tracks, self.used, self.model.control_idx
         gamma = fit.gamma if np.isfinite(fit.gamma) else 0.1 * self.model.graph.median_distance
         residual = None if tracks.residual is None else tracks.residual[:, used]
+        valid, plane = tracks.valid[:, used], tracks.plane[used]
+        gross = gross_error_flags(fit.outliers, fit.residuals, fit.method, gamma)
+        explained = explained_losses(
+            self.model.points[ctrl], fit.positions[:, ctrl], valid, plane, gross,
+            [p.geometry for p in self.study.planes],
+        )
         return assess(
-            tracks.valid[:, used],
-            tracks.plane[used],
-            gross_error_flags(fit.outliers, fit.residuals, fit.method, gamma),
+            valid,
+            plane,
+            gross,
             residual,
             converged=fit.converged,
             iterations=fit.n_iter,
             plane_names=[p.name or f"plane {n}" for n, p in enumerate(self.study.planes)],
+            explained=explained,
         )
 
 

@@ -25,12 +25,27 @@ that entered the model, i.e. were valid at end-diastole):
 
 and for the whole study the solver's convergence.
 
+Lost tracks explained by through-plane motion (:func:`explained_losses`) are
+reported, not counted: a track follows the material of its plane's slab, and
+when the heart carries that material out of the slab (the base descends by
+more than half the slice thickness of a basal SA slice) its loss is physical.
+A lost track is explained when the fitted position of its material point, the
+model's estimate from the other observations, lies more than half the slice
+thickness from the plane, and only in frames where that through-plane motion
+is observed: the crossing planes' tracks of the same material (those that lay
+in the slab at ED, in planes whose normal is more than 45 degrees from this
+plane's) pass the lost and gross-error rules below.  SA-only studies explain
+nothing (their through-plane motion is not observed).  The explained fraction
+per frame and plane is ``explained_lost_fraction``; the lost-tracks rules use
+``lost_fraction - explained_lost_fraction``, and each plane with explained
+losses gets an informative line among the reasons.
+
 Thresholds (:class:`QualityThresholds`, all dimensionless or radians, so they
 hold at any pixel size, tag spacing or heart size):
 
 ``lost = 0.5``
     A frame is questionable when a plane has lost more than half of its
-    tracks: more of that plane's wall is then interpolated by the model than
+    tracks (not counting the explained ones): more of that plane's wall is then interpolated by the model than
     observed.  This rule holds for every method, also for SDM-L1, whose fit
     interpolates its observations and so flags no gross errors.
 ``gross = 0.5``
@@ -45,7 +60,7 @@ hold at any pixel size, tag spacing or heart size):
     short of its phase pair (blurred, wrapped or inconsistent phase).
 ``failed_fraction = 0.5``
     The verdict is ``"failed"`` when, over all frames after end-diastole, more
-    than half of the observations are lost, or more than half of the observed
+    than half of the observations are lost and not explained, or more than half of the observed
     ones are gross errors, or more than half of the frames are questionable;
     and whenever the solver did not converge.  Otherwise it is
     ``"questionable"`` if any frame is, else ``"good"``.
@@ -62,14 +77,21 @@ on, is never good.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from .errors import InputError, ParameterError
 
-__all__ = ["QualityThresholds", "QualityReport", "Verdict", "assess", "gross_error_flags"]
+if TYPE_CHECKING:
+    from .imageio import PlaneGeometry
+
+__all__ = [
+    "QualityThresholds", "QualityReport", "Verdict", "assess", "explained_losses",
+    "gross_error_flags",
+]
 
 Verdict = Literal["good", "questionable", "failed"]
 
@@ -113,10 +135,17 @@ class QualityReport:
     ----------
     verdict : {"good", "questionable", "failed"}
     reasons : list of str
-        One human-readable line per problem found; empty when good.
+        One human-readable line per problem found, then one per plane with
+        lost tracks explained by through-plane motion (information, not a
+        problem); empty when good and nothing was explained.
     planes : list of str
         Names of the planes with tracks, P.
     lost_fraction : ndarray of shape (F, P)
+        All lost tracks, explained or not.
+    explained_lost_fraction : ndarray of shape (F, P)
+        Lost tracks explained by through-plane motion out of the slice
+        (:func:`explained_losses`), over the plane's tracks; the lost-tracks
+        rules count ``lost_fraction - explained_lost_fraction``.
     gross_error_fraction : ndarray of shape (F, P)
         NaN where a plane has no observed track.
     median_phase_residual : ndarray of shape (F, P)
@@ -128,6 +157,9 @@ class QualityReport:
         Solver iterations run.
     overall_lost : float
         Fraction of all observations after ED that are lost.
+    overall_explained : float
+        Fraction of all observations after ED that are lost and explained by
+        through-plane motion.
     overall_gross : float
         Fraction of the observed ones after ED flagged as gross errors.
     thresholds : QualityThresholds
@@ -137,12 +169,14 @@ class QualityReport:
     reasons: list[str]
     planes: list[str]
     lost_fraction: np.ndarray
+    explained_lost_fraction: np.ndarray
     gross_error_fraction: np.ndarray
     median_phase_residual: np.ndarray
     frame_questionable: np.ndarray
     converged: bool
     iterations: int
     overall_lost: float
+    overall_explained: float
     overall_gross: float
     thresholds: QualityThresholds
 
@@ -156,6 +190,7 @@ class QualityReport:
         per_plane = {
             name: {
                 "lost_fraction": self.lost_fraction[:, p].tolist(),
+                "explained_lost_fraction": self.explained_lost_fraction[:, p].tolist(),
                 "gross_error_fraction": self.gross_error_fraction[:, p].tolist(),
                 "median_phase_residual_rad": self.median_phase_residual[:, p].tolist(),
             }
@@ -168,6 +203,7 @@ class QualityReport:
             "solver": {"converged": self.converged, "iterations": self.iterations},
             "overall": {
                 "lost_fraction": self.overall_lost,
+                "explained_lost_fraction": self.overall_explained,
                 "gross_error_fraction": self.overall_gross,
             },
             "per_plane": per_plane,
@@ -199,22 +235,104 @@ def gross_error_flags(
     return np.any(np.abs(residuals) > 0.5 * gamma, axis=2)
 
 
-def _plane_figures(valid, plane, gross, residual, planes):
-    """Per frame and plane: lost, gross-error fraction, median residual, (F, P) each."""
+OBSERVING_COSINE = float(np.sqrt(0.5))
+"""A plane observes the through-plane motion of another when the absolute cosine of the angle
+between their normals is below this (45 degrees): at least 71 % of a displacement along the
+other plane's normal then lies in its image plane."""
+
+
+def explained_losses(
+    ed_positions: np.ndarray,
+    positions: np.ndarray,
+    valid: np.ndarray,
+    plane: np.ndarray,
+    gross: np.ndarray,
+    geometries: Sequence[PlaneGeometry],
+    thresholds: QualityThresholds | None = None,
+) -> np.ndarray:
+    """Lost tracks explained by the fitted motion carrying their material out of the slice.
+
+    A tracked point follows the tag pattern of the material in its plane's
+    slab; once the fit moves the point's material more than half the slice
+    thickness along the plane normal, that material is no longer imaged and
+    its track is lost for a physical reason.  The fitted through-plane motion
+    is trusted only where it is observed: in that frame, the tracks of the
+    planes crossing this one (normals more than 45 degrees apart,
+    :data:`OBSERVING_COSINE`) that lay in its slab at ED, i.e. the same
+    material seen in-plane, must satisfy the rules of a good frame (at most
+    ``thresholds.lost`` of them lost, at most ``thresholds.gross`` of the
+    observed ones gross errors).  A study without crossing planes (SA-only)
+    explains nothing: its through-plane motion is not observed.
+
+    Parameters
+    ----------
+    ed_positions : ndarray of shape (m, 3)
+        ED positions of the tracks, mm.
+    positions : ndarray of shape (F, m, 3)
+        Fitted positions of the tracks' material points (the model's control
+        points), mm: for a lost track, estimated from the other observations.
+    valid, gross : ndarray of shape (F, m), bool
+        Observed tracks; observations flagged as gross errors
+        (:func:`gross_error_flags`).
+    plane : ndarray of shape (m,), int
+        Plane of each track, indexing ``geometries``.
+    geometries : sequence of PlaneGeometry
+        The study's planes (origin, normal and slice thickness, mm).
+    thresholds : QualityThresholds, optional
+        Limits of a good frame, applied to the crossing planes' tracks.
+
+    Returns
+    -------
+    ndarray of shape (F, m), bool
+        Lost tracks whose fitted position lies more than half the slice
+        thickness from their plane, in frames where their slab's through-plane
+        motion is observed.
+    """
+    valid, gross, plane = np.asarray(valid, bool), np.asarray(gross, bool), np.asarray(plane)
+    positions, ed_positions = np.asarray(positions, float), np.asarray(ed_positions, float)
+    if positions.shape != (*valid.shape, 3) or ed_positions.shape != positions.shape[1:]:
+        raise InputError(f"explained_losses: positions must be (F, m, 3) = {(*valid.shape, 3)} "
+                         f"and ed_positions (m, 3), got {positions.shape} and {ed_positions.shape}")
+    normal = np.stack([g.normal for g in geometries])
+    origin = np.stack([g.origin for g in geometries])
+    half = 0.5 * np.array([g.thickness for g in geometries])
+    offset = np.einsum("fmk,mk->fm", positions - origin[plane], normal[plane])
+    out = ~valid & (np.abs(np.nan_to_num(offset)) > half[plane])
+    crossing = np.abs(normal @ normal.T) < OBSERVING_COSINE
+    lim = thresholds or QualityThresholds()
+    for p in np.unique(plane[out.any(axis=0)]):
+        seen = crossing[p, plane] & (np.abs((ed_positions - origin[p]) @ normal[p]) <= half[p])
+        out[:, plane == p] &= _good_frames(valid[:, seen], gross[:, seen], lim)[:, None]
+    return out
+
+
+def _good_frames(valid: np.ndarray, gross: np.ndarray, lim: QualityThresholds) -> np.ndarray:
+    """(F,) frames where tracks (F, s) pass the lost and gross-error rules (False if s = 0)."""
+    if valid.shape[1] == 0:
+        return np.zeros(len(valid), bool)
+    seen = valid.sum(axis=1)
+    lost = 1 - seen / valid.shape[1]
+    frac = (gross & valid).sum(axis=1) / np.maximum(seen, 1)
+    return (seen > 0) & (lost <= lim.lost) & (frac <= lim.gross)
+
+
+def _plane_figures(valid, plane, gross, residual, explained, planes):
+    """Per frame and plane: lost, explained lost, gross-error fraction, median residual, (F, P)."""
     F = valid.shape[0]
-    lost = np.zeros((F, len(planes)))
+    lost, expl = np.zeros((F, len(planes))), np.zeros((F, len(planes)))
     frac = np.full((F, len(planes)), np.nan)
     med = np.full((F, len(planes)), np.nan)
     for p, idx in enumerate(planes):
         v, g = valid[:, plane == idx], gross[:, plane == idx]
         seen = v.sum(axis=1)
         lost[:, p] = 1 - seen / v.shape[1]
+        expl[:, p] = explained[:, plane == idx].mean(axis=1)
         np.divide((g & v).sum(axis=1), seen, out=frac[:, p], where=seen > 0)
         if residual is not None:
             r = np.where(v, residual[:, plane == idx], np.nan)
             has = seen > 0
             med[has, p] = np.nanmedian(r[has], axis=1)
-    return lost, frac, med
+    return lost, expl, frac, med
 
 
 def _frame_ranges(frames: np.ndarray) -> str:
@@ -250,12 +368,15 @@ def _radians(x: float) -> str:
     return f"{x:.2f} rad"
 
 
-def _check(valid, plane, gross, residual, plane_names) -> None:
+def _check(valid, plane, gross, residual, plane_names, explained) -> None:
     if valid.ndim != 2 or gross.shape != valid.shape or plane.shape != valid.shape[1:]:
         raise InputError(
             f"assess: valid and gross must be (F, m) and plane (m,), got {valid.shape}, "
             f"{gross.shape} and {plane.shape}"
         )
+    if explained.shape != valid.shape:
+        raise InputError(f"assess: explained must be (F, m) = {valid.shape}, got "
+                         f"{explained.shape}")
     if residual is not None and residual.shape != valid.shape:
         raise InputError(f"assess: residual must be (F, m) = {valid.shape}, got {residual.shape}")
     if valid.shape[1] == 0 or plane.min() < 0 or plane.max() >= len(plane_names):
@@ -272,6 +393,7 @@ def assess(
     iterations: int,
     plane_names: list[str],
     thresholds: QualityThresholds | None = None,
+    explained: np.ndarray | None = None,
 ) -> QualityReport:
     """Quality verdict of an analysis from its tracks and its fit.
 
@@ -293,6 +415,10 @@ def assess(
         Names of the study's planes.
     thresholds : QualityThresholds, optional
         Defaults documented in the module docstring.
+    explained : ndarray of shape (F, m), bool, optional
+        Lost tracks explained by through-plane motion out of their slice
+        (:func:`explained_losses`): reported, not counted as lost.  None:
+        no loss is explained.
 
     Returns
     -------
@@ -300,14 +426,18 @@ def assess(
     """
     valid, plane, gross = np.asarray(valid, bool), np.asarray(plane), np.asarray(gross, bool)
     residual = None if residual is None else np.asarray(residual, float)
-    _check(valid, plane, gross, residual, plane_names)
+    explained = np.zeros_like(valid) if explained is None else np.asarray(explained, bool)
+    _check(valid, plane, gross, residual, plane_names, explained)
+    explained = explained & ~valid
     lim = thresholds or QualityThresholds()
     idx = np.unique(plane)
     names = [plane_names[i] for i in idx]
-    lost, frac, med = _plane_figures(valid, plane, gross, residual, idx)
+    lost, expl, frac, med = _plane_figures(valid, plane, gross, residual, explained, idx)
+    lost_what = "tracks lost" + (" (not explained by through-plane motion)"
+                                 if explained.any() else "")
     reasons, bad = [], np.zeros(len(valid), bool)
     for figure, limit, what, unit in (
-        (lost, lim.lost, "tracks lost", _percent),
+        (lost - expl, lim.lost, lost_what, _percent),
         (frac, lim.gross, "observations flagged as gross errors", _percent),
         (med, lim.residual, "median phase residual", _radians),
     ):
@@ -316,17 +446,39 @@ def assess(
         bad |= over
     after = valid[1:]
     overall_lost = float(1 - after.mean()) if after.size else 0.0
+    overall_explained = float(explained[1:].mean()) if after.size else 0.0
     overall_gross = float((gross[1:] & after).sum() / max(after.sum(), 1))
-    failed = _failed_reasons(converged, iterations, overall_lost, overall_gross, bad, lim)
+    failed = _failed_reasons(converged, iterations, overall_lost - overall_explained,
+                             overall_gross, bad, lim)
     verdict: Verdict = "failed" if failed else "questionable" if bad.any() else "good"
+    reasons += _explained_reasons(names, expl, explained, plane, idx)
     return QualityReport(
-        verdict, failed + reasons, names, lost, frac, med, bad, bool(converged),
-        int(iterations), overall_lost, overall_gross, lim,
+        verdict, failed + reasons, names, lost, expl, frac, med, bad, bool(converged),
+        int(iterations), overall_lost, overall_explained, overall_gross, lim,
     )
 
 
+def _explained_reasons(names, expl, explained, plane, planes) -> list[str]:
+    """One line per plane with lost tracks explained by through-plane motion."""
+    out = []
+    for p, (name, idx) in enumerate(zip(names, planes, strict=True)):
+        frames = np.flatnonzero(expl[:, p] > 0)
+        if frames.size:
+            worst = frames[np.argmax(expl[frames, p])]
+            out.append(
+                f"{name}: {explained[:, plane == idx].sum()} lost tracks in "
+                f"frame{'s' if frames.size > 1 else ''} {_frame_ranges(frames)} explained by "
+                "through-plane motion out of the slice, not counted as lost (up to "
+                f"{_percent(expl[worst, p])} of the plane's tracks, in frame {worst})"
+            )
+    return out
+
+
 def _failed_reasons(converged, iterations, overall_lost, overall_gross, bad, lim) -> list[str]:
-    """The reasons for a failed verdict (empty when it did not fail)."""
+    """The reasons for a failed verdict (empty when it did not fail).
+
+    ``overall_lost`` counts the lost observations not explained by through-plane motion.
+    """
     out = []
     if not converged:
         out.append(f"solver did not converge ({iterations} iterations): the motion is not a "

@@ -11,6 +11,7 @@ Nothing here is used by an analysis; ``import sdm_logic`` does not load it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -130,15 +131,27 @@ def shuffled_frames(study: CineStudy, seed: int = 0) -> CineStudy:
     return replace(study, planes=[replace(p, images=p.images[order]) for p in study.planes])
 
 
-def untagged_from(study: CineStudy, start: int, period_px: float) -> CineStudy:
-    """The study with its tags blurred away from frame ``start`` on.
+def untagged_from(
+    study: CineStudy,
+    start: int,
+    period_px: float,
+    *,
+    stop: int | None = None,
+    planes: Sequence[int] | None = None,
+) -> CineStudy:
+    """The study with its tags blurred away from frame ``start`` on (up to ``stop``, exclusive).
 
     A Gaussian of one tag period (``period_px``, pixels) leaves the tags below 1e-8
-    of their contrast.
+    of their contrast.  ``planes`` (indices into ``study.planes``) limits the
+    damage to those planes; None blurs every plane.
     """
-    planes = []
-    for p in study.planes:
-        images = p.images.copy()
-        images[start:] = ndimage.gaussian_filter(images[start:], (0, period_px, period_px))
-        planes.append(replace(p, images=images))
-    return replace(study, planes=planes)
+    chosen = range(len(study.planes)) if planes is None else planes
+    out = []
+    for k, p in enumerate(study.planes):
+        images = p.images
+        if k in chosen:
+            images = images.copy()
+            images[start:stop] = ndimage.gaussian_filter(
+                images[start:stop], (0, period_px, period_px))
+        out.append(replace(p, images=images))
+    return replace(study, planes=out)

@@ -10,9 +10,10 @@ import pytest
 
 from sdm_logic.cli import main
 from sdm_logic.errors import InputError, ParameterError
+from sdm_logic.imageio import PlaneGeometry
 from sdm_logic.phantom import PhantomParameters, simulate, write_phantom
 from sdm_logic.pipeline import SDMParameters, analyze
-from sdm_logic.quality import QualityThresholds, assess, gross_error_flags
+from sdm_logic.quality import QualityThresholds, assess, explained_losses, gross_error_flags
 from sdm_logic.report import write_summary
 from sdm_logic.tagging import ControlTracks
 from sdm_logic.testing import shuffled_frames, untagged_from
@@ -174,6 +175,81 @@ def test_concatenate_keeps_residuals_only_when_every_part_has_them():
     both = ControlTracks.concatenate([part(2, 0.1), part(3, 0.2)])
     assert both.residual.tolist() == [[0.1, 0.1, 0.2, 0.2, 0.2]] * 2
     assert ControlTracks.concatenate([part(2, 0.1), part(3, None)]).residual is None
+
+
+def test_explained_losses_are_reported_and_not_counted():
+    valid, plane, gross, residual = _clean()
+    valid[3:5, PER_PLANE: PER_PLANE + 16] = False  # SA2 loses 16 of 20 in frames 3-4
+    explained = np.zeros_like(valid)
+    explained[3, PER_PLANE: PER_PLANE + 16] = True  # frame 3: all 16 left the slice
+    explained[4, PER_PLANE: PER_PLANE + 5] = True  # frame 4: 5 of them; 11 unexplained remain
+    explained[6, :3] = True  # not lost: an explanation of an observed track is ignored
+    q = _assess(valid, plane, gross, residual, explained=explained)
+    assert q.verdict == "questionable" and q.questionable_frames == [4]
+    assert q.lost_fraction[3, 1] == pytest.approx(0.8)
+    assert q.explained_lost_fraction[3, 1] == pytest.approx(0.8)
+    assert q.explained_lost_fraction[4, 1] == pytest.approx(0.25)
+    assert q.explained_lost_fraction[6, 0] == 0
+    assert q.reasons == [
+        "SA2: tracks lost (not explained by through-plane motion) above 50 % in frame 4 "
+        "(worst 55 % in frame 4)",
+        "SA2: 21 lost tracks in frames 3-4 explained by through-plane motion out of the slice, "
+        "not counted as lost (up to 80 % of the plane's tracks, in frame 3)",
+    ]
+    assert q.overall_lost == pytest.approx(32 / 480)
+    assert q.overall_explained == pytest.approx(21 / 480)
+    d = q.to_dict()
+    assert d["per_plane"]["SA2"]["explained_lost_fraction"][4] == pytest.approx(0.25)
+    assert d["overall"]["explained_lost_fraction"] == pytest.approx(21 / 480)
+    # the same loss without explanations: both frames questionable
+    assert _assess(valid, plane, gross, residual).questionable_frames == [3, 4]
+
+
+def test_explained_losses_do_not_fail_a_study():
+    valid, plane, gross, residual = _clean()
+    valid[1:, ::3] = valid[1:, 1::3] = False  # two thirds lost everywhere after ED ...
+    q = _assess(valid, plane, gross, residual, explained=~valid)  # ... all explained
+    assert q.verdict == "good" and q.overall_lost == pytest.approx(2 / 3)
+    assert len(q.reasons) == 3 and all("explained by through-plane motion" in r for r in q.reasons)
+    with pytest.raises(InputError, match="explained must be"):
+        _assess(valid, plane, gross, residual, explained=valid[:, :5])
+
+
+def _crossing_planes():
+    """An SA plane z = 0 and an LA plane x = 0, 2 mm thick; 6 SA tracks and 9 LA tracks."""
+    sa = PlaneGeometry(np.zeros(3), np.eye(3), (1.0, 1.0), 2.0)
+    la = PlaneGeometry(np.zeros(3), np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]]),
+                       (1.0, 1.0), 2.0)
+    sa_ed = np.c_[np.linspace(5, 10, 6), np.ones(6), np.zeros(6)]
+    la_ed = np.c_[np.zeros(9), np.full(9, 5.0), np.linspace(-4, 4, 9)]  # z -1, 0, 1 in SA's slab
+    return [sa, la], np.r_[sa_ed, la_ed], np.r_[np.zeros(6, int), np.ones(9, int)]
+
+
+def test_explained_losses_need_the_slab_left_and_the_motion_observed():
+    geometries, ed, plane = _crossing_planes()
+    F, sa, la = 4, plane == 0, plane == 1
+    positions = np.repeat(ed[None], F, axis=0)
+    positions[1:, sa, 2] = [[-1.5], [-0.9], [1.2]]  # SA material 1.5, 0.9, 1.2 mm off its plane
+    valid = np.ones((F, len(plane)), bool)
+    valid[1:, sa] = False
+    valid[1, 0] = True  # observed, although out of the slab: nothing to explain
+    gross = np.zeros_like(valid)
+    explained = explained_losses(ed, positions, valid, plane, gross, geometries)
+    assert explained[:, sa].tolist() == [[False] * 6, [False] + [True] * 5, [False] * 6,
+                                         [True] * 6]
+    assert not explained[:, la].any()
+    # in frame 3 the crossing plane loses 2 of its 3 tracks in SA's slab, or flags them
+    two_of_three = np.zeros_like(valid)
+    two_of_three[3, np.flatnonzero(la)[3:5]] = True
+    for out in (explained_losses(ed, positions, valid & ~two_of_three, plane, gross, geometries),
+                explained_losses(ed, positions, valid, plane, two_of_three, geometries)):
+        assert out[1].tolist() == explained[1].tolist() and not out[3].any()
+    # without the crossing plane (SA-only) nothing is explained
+    alone = explained_losses(ed[sa], positions[:, sa], valid[:, sa], plane[sa], gross[:, sa],
+                             geometries)
+    assert not alone.any()
+    with pytest.raises(InputError, match="positions must be"):
+        explained_losses(ed, positions[:, :3], valid, plane, gross, geometries)
 
 
 # -- unreliable studies from a small phantom --------------------------------------------------
