@@ -45,9 +45,10 @@ hold at any pixel size, tag spacing or heart size):
 
 ``lost = 0.5``
     A frame is questionable when a plane has lost more than half of its
-    tracks (not counting the explained ones): more of that plane's wall is then interpolated by the model than
-    observed.  This rule holds for every method, also for SDM-L1, whose fit
-    interpolates its observations and so flags no gross errors.
+    tracks (not counting the explained ones): more of that plane's wall is
+    then interpolated by the model than observed.  This rule holds for every
+    method, also for SDM-L1, whose fit interpolates its observations and so
+    flags no gross errors.
 ``gross = 0.5``
     A frame is questionable when more than half of a plane's observations are
     gross errors: the sparse-error model assumes gross errors are a minority,
