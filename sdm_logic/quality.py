@@ -31,7 +31,7 @@ when the heart carries that material out of the slab (the base descends by
 more than half the slice thickness of a basal SA slice) its loss is physical.
 A lost track is explained when the fitted position of its material point, the
 model's estimate from the other observations, lies more than half the slice
-thickness from the plane, and only in frames where that through-plane motion
+thickness plus one pixel from the plane, and only in frames where that through-plane motion
 is observed: the crossing planes' tracks of the same material (those that lay
 in the slab at ED, in planes whose normal is more than 45 degrees from this
 plane's) pass the lost and gross-error rules below.  SA-only studies explain
@@ -256,7 +256,9 @@ def explained_losses(
     A tracked point follows the tag pattern of the material in its plane's
     slab; once the fit moves the point's material more than half the slice
     thickness along the plane normal, that material is no longer imaged and
-    its track is lost for a physical reason.  The fitted through-plane motion
+    its track is lost for a physical reason.  The fitted position must lie
+    beyond the slab by more than one pixel of the plane (the precision of a
+    fitted position is about a pixel), and the fitted through-plane motion
     is trusted only where it is observed: in that frame, the tracks of the
     planes crossing this one (normals more than 45 degrees apart,
     :data:`OBSERVING_COSINE`) that lay in its slab at ED, i.e. the same
@@ -286,8 +288,8 @@ def explained_losses(
     -------
     ndarray of shape (F, m), bool
         Lost tracks whose fitted position lies more than half the slice
-        thickness from their plane, in frames where their slab's through-plane
-        motion is observed.
+        thickness plus one pixel from their plane, in frames where their
+        slab's through-plane motion is observed.
     """
     valid, gross, plane = np.asarray(valid, bool), np.asarray(gross, bool), np.asarray(plane)
     positions, ed_positions = np.asarray(positions, float), np.asarray(ed_positions, float)
@@ -297,8 +299,9 @@ def explained_losses(
     normal = np.stack([g.normal for g in geometries])
     origin = np.stack([g.origin for g in geometries])
     half = 0.5 * np.array([g.thickness for g in geometries])
+    reach = half + np.array([np.max(g.spacing) for g in geometries])
     offset = np.einsum("fmk,mk->fm", positions - origin[plane], normal[plane])
-    out = ~valid & (np.abs(np.nan_to_num(offset)) > half[plane])
+    out = ~valid & (np.abs(np.nan_to_num(offset)) > reach[plane])
     crossing = np.abs(normal @ normal.T) < OBSERVING_COSINE
     lim = thresholds or QualityThresholds()
     for p in np.unique(plane[out.any(axis=0)]):

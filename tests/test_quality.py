@@ -216,10 +216,10 @@ def test_explained_losses_do_not_fail_a_study():
 
 
 def _crossing_planes():
-    """An SA plane z = 0 and an LA plane x = 0, 2 mm thick; 6 SA tracks and 9 LA tracks."""
-    sa = PlaneGeometry(np.zeros(3), np.eye(3), (1.0, 1.0), 2.0)
+    """An SA plane z = 0 and an LA plane x = 0, 2 mm thick, 0.25 mm pixels; 6 + 9 tracks."""
+    sa = PlaneGeometry(np.zeros(3), np.eye(3), (0.25, 0.2), 2.0)
     la = PlaneGeometry(np.zeros(3), np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]]),
-                       (1.0, 1.0), 2.0)
+                       (0.25, 0.25), 2.0)
     sa_ed = np.c_[np.linspace(5, 10, 6), np.ones(6), np.zeros(6)]
     la_ed = np.c_[np.zeros(9), np.full(9, 5.0), np.linspace(-4, 4, 9)]  # z -1, 0, 1 in SA's slab
     return [sa, la], np.r_[sa_ed, la_ed], np.r_[np.zeros(6, int), np.ones(9, int)]
@@ -229,7 +229,8 @@ def test_explained_losses_need_the_slab_left_and_the_motion_observed():
     geometries, ed, plane = _crossing_planes()
     F, sa, la = 4, plane == 0, plane == 1
     positions = np.repeat(ed[None], F, axis=0)
-    positions[1:, sa, 2] = [[-1.5], [-0.9], [1.2]]  # SA material 1.5, 0.9, 1.2 mm off its plane
+    # SA material 1.5, 1.2 (beyond the slab by less than a pixel) and 1.3 mm off its plane
+    positions[1:, sa, 2] = [[-1.5], [-1.2], [1.3]]
     valid = np.ones((F, len(plane)), bool)
     valid[1:, sa] = False
     valid[1, 0] = True  # observed, although out of the slab: nothing to explain
