@@ -301,3 +301,42 @@ def test_tags_destroyed_from_mid_systole_fail_and_strict_exits_3(tmp_path, small
     err = capsys.readouterr().err
     assert "sdm run: quality failed" in err
     assert all(reason in err for reason in quality["reasons"])
+
+
+# SA0 0.2-1.0 mm below the ED base: by end-systole the base has descended through it
+BASAL = replace(SMALL, sa_base_offset=0.6)
+LDM = replace(FAST, method="ldm")  # the fastest fit; the verdict logic is the same
+
+
+@pytest.fixture(scope="module")
+def basal():
+    return simulate(BASAL, seed=0)
+
+
+def test_basal_slice_left_by_its_material_is_explained_and_good(basal):
+    """SA0 loses most of its tracks at end-systole because its myocardium left the slab."""
+    res = analyze(basal.study, LDM)
+    q = res.quality
+    sa0 = q.planes.index("SA0")
+    frames = np.flatnonzero(q.explained_lost_fraction[:, sa0] > 0.5)
+    assert frames.size and q.lost_fraction[frames, sa0].min() > 0.5  # lost above the limit ...
+    assert q.verdict == "good" and q.questionable_frames == []  # ... yet explained: good
+    assert any(r.startswith("SA0: ") and "explained by through-plane motion" in r
+               for r in q.reasons)
+    # the phantom truth agrees: the material of SA0's tracks lies outside its slab then
+    geometry = basal.study.planes[0].geometry
+    ed = res.tracks.ed_positions[res.used & (res.tracks.plane == 0)]
+    for f in frames:
+        off = np.abs(geometry.distance(basal.motion.forward(ed, f)))
+        assert np.mean(off > geometry.thickness / 2) > 0.95
+
+
+def test_tags_destroyed_in_the_basal_slice_are_not_explained(basal):
+    """The same study with SA0's tags destroyed from frame 1 on, its material still in the slab."""
+    study = untagged_from(basal.study, 1, BASAL.tag_spacing / BASAL.pixel_spacing, planes=[0])
+    q = analyze(study, LDM).quality
+    sa0 = q.planes.index("SA0")
+    assert q.lost_fraction[1, sa0] > 0.5 and q.explained_lost_fraction[1, sa0] == 0
+    assert q.verdict != "good" and 1 in q.questionable_frames
+    assert any(r.startswith("SA0: tracks lost (not explained by through-plane motion) above 50 %")
+               for r in q.reasons)
