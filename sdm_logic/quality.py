@@ -31,14 +31,14 @@ when the heart carries that material out of the slab (the base descends by
 more than half the slice thickness of a basal SA slice) its loss is physical.
 A lost track is explained when the fitted position of its material point, the
 model's estimate from the other observations, lies more than half the slice
-thickness plus one pixel from the plane, and only in frames where that through-plane motion
-is observed: the crossing planes' tracks of the same material (those that lay
-in the slab at ED, in planes whose normal is more than 45 degrees from this
-plane's) pass the lost and gross-error rules below.  SA-only studies explain
-nothing (their through-plane motion is not observed).  The explained fraction
-per frame and plane is ``explained_lost_fraction``; the lost-tracks rules use
-``lost_fraction - explained_lost_fraction``, and each plane with explained
-losses gets an informative line among the reasons.
+thickness plus one pixel from the plane, and only in frames where that
+through-plane motion is observed: the crossing planes' tracks of the same
+material (those that lay in the slab at ED, in planes whose normal is more
+than 45 degrees from this plane's) pass the lost and gross-error rules below.
+SA-only studies explain nothing (their through-plane motion is not observed).
+The explained fraction per frame and plane is ``explained_lost_fraction``; the
+lost-tracks rules use ``lost_fraction - explained_lost_fraction``, and each
+plane with explained losses gets an informative line among the reasons.
 
 Thresholds (:class:`QualityThresholds`, all dimensionless or radians, so they
 hold at any pixel size, tag spacing or heart size):
@@ -61,9 +61,9 @@ hold at any pixel size, tag spacing or heart size):
     short of its phase pair (blurred, wrapped or inconsistent phase).
 ``failed_fraction = 0.5``
     The verdict is ``"failed"`` when, over all frames after end-diastole, more
-    than half of the observations are lost and not explained, or more than half of the observed
-    ones are gross errors, or more than half of the frames are questionable;
-    and whenever the solver did not converge.  Otherwise it is
+    than half of the observations are lost and not explained, or more than
+    half of the observed ones are gross errors, or more than half of the
+    frames are questionable; and whenever the solver did not converge.  Otherwise it is
     ``"questionable"`` if any frame is, else ``"good"``.
 
 Calibration (``benchmarks/bench_quality.py``, all three methods): the default
