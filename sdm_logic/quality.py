@@ -38,7 +38,8 @@ than 45 degrees from this plane's) pass the lost and gross-error rules below.
 SA-only studies explain nothing (their through-plane motion is not observed).
 The explained fraction per frame and plane is ``explained_lost_fraction``; the
 lost-tracks rules use ``lost_fraction - explained_lost_fraction``, and each
-plane with explained losses gets an informative line among the reasons.
+plane whose explained losses kept frames from being questionable gets an
+informative line among the reasons.
 
 Thresholds (:class:`QualityThresholds`, all dimensionless or radians, so they
 hold at any pixel size, tag spacing or heart size):
@@ -136,9 +137,10 @@ class QualityReport:
     ----------
     verdict : {"good", "questionable", "failed"}
     reasons : list of str
-        One human-readable line per problem found, then one per plane with
-        lost tracks explained by through-plane motion (information, not a
-        problem); empty when good and nothing was explained.
+        One human-readable line per problem found, then one per plane whose
+        lost tracks, explained by through-plane motion, would otherwise have
+        made frames questionable (information, not a problem); empty when
+        good and no explanation was needed.
     planes : list of str
         Names of the planes with tracks, P.
     lost_fraction : ndarray of shape (F, P)
@@ -455,22 +457,22 @@ def assess(
     failed = _failed_reasons(converged, iterations, overall_lost - overall_explained,
                              overall_gross, bad, lim)
     verdict: Verdict = "failed" if failed else "questionable" if bad.any() else "good"
-    reasons += _explained_reasons(names, expl, explained, plane, idx)
+    reasons += _explained_reasons(names, lost, expl, explained, plane, idx, lim.lost)
     return QualityReport(
         verdict, failed + reasons, names, lost, expl, frac, med, bad, bool(converged),
         int(iterations), overall_lost, overall_explained, overall_gross, lim,
     )
 
 
-def _explained_reasons(names, expl, explained, plane, planes) -> list[str]:
-    """One line per plane with lost tracks explained by through-plane motion."""
+def _explained_reasons(names, lost, expl, explained, plane, planes, limit) -> list[str]:
+    """One line per plane whose explained losses kept frames from being questionable."""
     out = []
     for p, (name, idx) in enumerate(zip(names, planes, strict=True)):
-        frames = np.flatnonzero(expl[:, p] > 0)
+        frames = np.flatnonzero((lost[:, p] > limit) & (lost[:, p] - expl[:, p] <= limit))
         if frames.size:
             worst = frames[np.argmax(expl[frames, p])]
             out.append(
-                f"{name}: {explained[:, plane == idx].sum()} lost tracks in "
+                f"{name}: {explained[frames][:, plane == idx].sum()} lost tracks in "
                 f"frame{'s' if frames.size > 1 else ''} {_frame_ranges(frames)} explained by "
                 "through-plane motion out of the slice, not counted as lost (up to "
                 f"{_percent(expl[worst, p])} of the plane's tracks, in frame {worst})"

@@ -193,7 +193,7 @@ def test_explained_losses_are_reported_and_not_counted():
     assert q.reasons == [
         "SA2: tracks lost (not explained by through-plane motion) above 50 % in frame 4 "
         "(worst 55 % in frame 4)",
-        "SA2: 21 lost tracks in frames 3-4 explained by through-plane motion out of the slice, "
+        "SA2: 16 lost tracks in frame 3 explained by through-plane motion out of the slice, "
         "not counted as lost (up to 80 % of the plane's tracks, in frame 3)",
     ]
     assert q.overall_lost == pytest.approx(32 / 480)
