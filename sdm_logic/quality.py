@@ -71,8 +71,10 @@ Calibration (``benchmarks/bench_quality.py``, all three methods): the default
 phantom and, not calibrated on, its variants with a 30 degree tag angle, an
 infarct and the four ``sdm demo`` variants lose at most 28 % of a plane's
 tracks in any frame, with at most 38 % gross errors (48 % with LDM) and a
-median residual of 0.02 rad: all good.  At SNR 8 the basal plane loses two
-thirds of its tracks around end-systole: questionable.  The default phantom
+median residual of 0.02 rad: all good.  At SNR 8 the basal plane loses 99 %
+of its tracks around end-systole, explained (its material descended out of the
+slab), and every plane loses most of its tracks in late diastole as the tags
+fade: questionable.  The default phantom
 with its frames after ED shuffled, or its tags blurred away from mid-systole
 on, is never good.
 """
