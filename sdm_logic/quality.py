@@ -93,8 +93,8 @@ if TYPE_CHECKING:
     from .imageio import PlaneGeometry
 
 __all__ = [
-    "QualityThresholds", "QualityReport", "Verdict", "assess", "explained_losses",
-    "gross_error_flags",
+    "OBSERVING_COSINE", "QualityThresholds", "QualityReport", "Verdict", "assess",
+    "explained_losses", "gross_error_flags",
 ]
 
 Verdict = Literal["good", "questionable", "failed"]
@@ -253,6 +253,7 @@ def explained_losses(
     plane: np.ndarray,
     gross: np.ndarray,
     geometries: Sequence[PlaneGeometry],
+    *,
     thresholds: QualityThresholds | None = None,
 ) -> np.ndarray:
     """Lost tracks explained by the fitted motion carrying their material out of the slice.
