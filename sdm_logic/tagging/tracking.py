@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 from .._checks import check_dense_spacing
 from ..errors import CancelledError, GeometryError, InputError, ParameterError, TrackingError
 from ..imageio import CinePlane, CineStudy, PlaneGeometry
+from .cavity import complete_to_cavity
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
 from .lattice import TagLattice, noise_sigma, signed_family, signed_targets
@@ -274,7 +275,7 @@ class _PlaneTracker:
         x, res, amp, dev = _control_step(field, self.tgt_c, prior, self.xc[t - 1, :n_tag], k, sp)
         x_s, res_s = xd[t, sel], np.full(len(sel), np.inf)
         if self.refiner is not None:
-            xr, rr = self.refiner.step(self.frames[t], _certainty(xd[t], cm.shape, _REACH),
+            xr, rr = self.refiner.step(self.frames[t], self._fit_certainty(t),
                                        np.concatenate([x, x_s]))
             placed = np.isfinite(rr[:n_tag])  # else the tag point keeps its Gabor position
             x[placed], res[placed] = xr[:n_tag][placed], rr[:n_tag][placed]
@@ -329,8 +330,14 @@ class _PlaneTracker:
         self.tgt_c = signed_targets(self.tgt_c, a, field.sample(self.xc[t, :n_tag])[0])
         self.amp_ref = np.median(field.sample(self.xc[t, :n_tag])[2], axis=0)
         if self.refiner is not None:
-            self.refiner.hand_off(k, a, self.frames[t], _certainty(xd[t], cm.shape, _REACH),
-                                  self.xc[t])
+            self.refiner.hand_off(k, a, self.frames[t], self._fit_certainty(t), self.xc[t])
+
+    def _fit_certainty(self, t: int) -> np.ndarray:
+        """Myocardium weights (rows, cols) of the local tag fits in frame ``t``: the tracked
+        pixels, completed up to the blood pool's edge (:mod:`.cavity`)."""
+        frame = self.frames[t]
+        return complete_to_cavity(frame, _certainty(self.xd[t], self.cm.shape, _REACH),
+                                  self.spacing, noise_sigma(frame))
 
     def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
         """Noise amplitude of the Gabor responses of frame ``t``: a map under a certainty."""

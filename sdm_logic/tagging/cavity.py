@@ -1,0 +1,91 @@
+"""The myocardium certainty of the local tag fits, completed up to the blood pool's edge.
+
+The tracked myocardium of a frame (the ED myocardial pixels carried by the Gabor
+dense field, :func:`~sdm_logic.tagging.tracking.track_plane`) lags the true
+endocardium at end-systole: the Gabor phase is biased where the wall truncates
+its window, outward at the endocardium, so the tracked pixels sit up to a pixel
+outside their true positions and the innermost one or two pixel rings of the
+thickened wall are not in the certainty.  The local tag-model fits
+(:mod:`.refine`) of the endocardial points then see a one-sided window, which
+carries the same outward bias into the refined tracks (the wall thickening is
+under-reported).  Here the pixels between the tracked myocardium and the blood
+pool that it encloses (the cavity of a short-axis slice) are added back where the
+image says they are myocardium: the image low-passed over the tag period (which
+removes the tag modulation) is closer there to the myocardium's mean level than
+to the blood's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+__all__ = ["CAVITY_REACH_TAGS", "complete_to_cavity"]
+
+CAVITY_REACH_TAGS = 0.3
+"""Farthest pixel from the tracked myocardium that may be added, tag spacings (the
+largest correction the local tag fits accept, ``DenseRefiner``'s ``max_jump``)."""
+_CONTRAST = 6.0  # least |blood - myocardium| level difference, low-passed noise sigmas
+
+
+def complete_to_cavity(
+    image: np.ndarray, certainty: np.ndarray, spacing: float, noise: float
+) -> np.ndarray:
+    """Add to a myocardium certainty the enclosed pixels the image shows as myocardium.
+
+    Parameters
+    ----------
+    image : ndarray of shape (rows, cols)
+        The tagged frame.
+    certainty : ndarray of shape (rows, cols)
+        Tracked myocardium, weights in [0, 1] (> 0: myocardium).
+    spacing : float
+        Tag spacing, pixels: the low-pass (Gaussian of half a spacing) and the
+        reach (:data:`CAVITY_REACH_TAGS` spacings) scale with it.
+    noise : float
+        Standard deviation of the image noise, image units.
+
+    Returns
+    -------
+    certainty : ndarray of shape (rows, cols)
+        ``certainty`` with weight 1 at the added pixels: those in a hole of the
+        tracked myocardium (the cavity it encloses), within the reach of it and
+        whose low-passed intensity is closer to the myocardium's mean than to
+        the blood's (the hole's pixels farther than a spacing from the
+        myocardium).  Unchanged when no hole holds such blood, or when blood
+        and myocardium levels differ by less than ``_CONTRAST`` noise
+        standard deviations of the low-passed image.
+    """
+    myo = certainty > 0
+    hole = ndimage.binary_fill_holes(myo) & ~myo
+    if not hole.any():
+        return certainty
+    sigma = 0.5 * spacing  # the tag fundamental is attenuated to exp(-pi^2 / 2) < 1 %
+    img = np.asarray(image, float)
+    low = ndimage.gaussian_filter(img, sigma, mode="nearest")
+    dist = ndimage.distance_transform_edt(~myo)
+    core = hole & (dist > 2 * sigma)
+    if core.sum() < spacing**2:  # less than one tag cell of blood: nothing to compare with
+        return certainty
+    b, m = float(np.mean(low[core])), float(np.mean(img[myo]))
+    if abs(b - m) < _CONTRAST * noise / (2 * np.sqrt(np.pi) * sigma):
+        return certainty
+    return np.maximum(certainty, _myocardium_fraction(img, low, hole, dist, b, m, spacing))
+
+
+def _myocardium_fraction(image, low, hole, dist, blood, myo, spacing) -> np.ndarray:
+    """Fraction (rows, cols) of each pixel near the tracked myocardium on its side of the edge.
+
+    The edge is the half-way level between the blood and myocardium means of the
+    low-passed image, with its sub-pixel distance from a pixel center
+    ``(level - low) / |grad low|``, moved outward by ``sigma^2 / (2 R)`` (the
+    half-way contour of a blurred disk of radius ``R`` lies that far inside the
+    disk; ``R`` from the area of the blood pool).
+    """
+    sigma = 0.5 * spacing
+    side = np.sign(blood - myo)
+    slope = ndimage.gaussian_gradient_magnitude(image, sigma, mode="nearest")
+    into_blood = side * (low - 0.5 * (blood + myo)) / np.maximum(slope, 1e-12 * abs(blood - myo))
+    radius = np.sqrt(max(np.count_nonzero(hole & (into_blood > 0)), 1) / np.pi)
+    fraction = np.clip(0.5 - into_blood - sigma**2 / (2 * radius), 0.0, 1.0)
+    return np.where(hole & (dist <= CAVITY_REACH_TAGS * spacing), fraction, 0.0)
