@@ -50,11 +50,13 @@ def complete_to_cavity(
     certainty : ndarray of shape (rows, cols)
         ``certainty`` with weight 1 at the added pixels: those in a hole of the
         tracked myocardium (the cavity it encloses), within the reach of it and
-        whose low-passed intensity is closer to the myocardium's mean than to
-        the blood's (the hole's pixels farther than a spacing from the
-        myocardium).  Unchanged when no hole holds such blood, or when blood
-        and myocardium levels differ by less than ``_CONTRAST`` noise
-        standard deviations of the low-passed image.
+        whose low-passed intensity is closer to the myocardium's mean (over
+        the tracked wall within a spacing of the hole) than to the blood's (the
+        hole's pixels farther than twice the reach from the myocardium), with a
+        sub-pixel edge (:func:`_myocardium_fraction`).  Unchanged when no
+        hole holds such blood, or when blood and myocardium levels differ by
+        less than ``_CONTRAST`` noise standard deviations of the low-passed
+        image.
     """
     myo = certainty > 0
     hole = ndimage.binary_fill_holes(myo) & ~myo
@@ -64,10 +66,13 @@ def complete_to_cavity(
     img = np.asarray(image, float)
     low = ndimage.gaussian_filter(img, sigma, mode="nearest")
     dist = ndimage.distance_transform_edt(~myo)
-    core = hole & (dist > 2 * sigma)
-    if core.sum() < spacing**2:  # less than one tag cell of blood: nothing to compare with
+    reach = CAVITY_REACH_TAGS * spacing
+    core = hole & (dist > 2 * reach)  # blood however far the tracked wall lags
+    if core.sum() < np.pi * reach**2:  # too little blood to compare with
         return certainty
-    b, m = float(np.mean(low[core])), float(np.mean(img[myo]))
+    # the myocardium's level beside the cavity: its mean over one tag period of wall
+    wall = myo & (ndimage.distance_transform_edt(~hole) <= spacing)
+    b, m = float(np.mean(img[core])), float(np.mean(img[wall]))
     if abs(b - m) < _CONTRAST * noise / (2 * np.sqrt(np.pi) * sigma):
         return certainty
     return np.maximum(certainty, _myocardium_fraction(img, low, hole, dist, b, m, spacing))
