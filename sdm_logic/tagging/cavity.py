@@ -48,15 +48,15 @@ def complete_to_cavity(
     Returns
     -------
     certainty : ndarray of shape (rows, cols)
-        ``certainty`` with weight 1 at the added pixels: those in a hole of the
-        tracked myocardium (the cavity it encloses), within the reach of it and
-        whose low-passed intensity is closer to the myocardium's mean (over
-        the tracked wall within a spacing of the hole) than to the blood's (the
-        hole's pixels farther than twice the reach from the myocardium), with a
-        sub-pixel edge (:func:`_myocardium_fraction`).  Unchanged when no
-        hole holds such blood, or when blood and myocardium levels differ by
-        less than ``_CONTRAST`` noise standard deviations of the low-passed
-        image.
+        ``certainty`` raised, at the pixels in a hole of the tracked myocardium
+        (the cavity it encloses) within the reach of it, to the fraction of the
+        pixel on the myocardium side of the blood pool's edge (sub-pixel,
+        :func:`_myocardium_fraction`): where the low-passed intensity is
+        half-way between the myocardium's mean (over the tracked wall within a
+        spacing of the hole) and the blood's (the hole's pixels farther than
+        twice the reach from the myocardium).  Unchanged when no hole holds
+        such blood, or when blood and myocardium levels differ by less than
+        ``_CONTRAST`` noise standard deviations of the low-passed image.
     """
     myo = certainty > 0
     hole = ndimage.binary_fill_holes(myo) & ~myo
