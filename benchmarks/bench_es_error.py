@@ -13,10 +13,12 @@ decomposes the ES median model-point error (``es_median_error_mm`` of
   slice;
 - the model points: the error split into radial, circumferential and
   longitudinal components and by wall third;
-- refits of the same model and factorization with oracle tracks: the
-  apparent positions (perfect tracking) and the material points' true
-  in-plane positions (perfect tracking of material points), and with ``lam``
-  x0.1 and x10 on the latter (the model's interpolation and smoothing floor).
+- refits of the same model and factorization: to the observations as
+  tracked without the move from the tag-line crossing to the material point
+  (:mod:`sdm_logic.crossing`), and to oracle tracks: the apparent positions
+  (perfect tracking) and the material points' true in-plane positions
+  (perfect tracking of material points), with ``lam`` x0.1 and x10 on the
+  latter (the model's interpolation and smoothing floor).
 
 Run: ``python benchmarks/bench_es_error.py [--seed N] [--set NAME=VALUE ...]``.
 """
@@ -30,7 +32,7 @@ import numpy as np
 
 from sdm_logic.demo import score, truth_curves
 from sdm_logic.phantom import Phantom, PhantomParameters, simulate
-from sdm_logic.pipeline import AnalysisResult, compare_methods
+from sdm_logic.pipeline import AnalysisResult, compare_methods, control_observations
 from sdm_logic.solver import SparseDeformableModel
 from sdm_logic.tagging.tracks import DENSE, INTERSECTION, TAG_LINE
 
@@ -109,10 +111,7 @@ def refit(result: AnalysisResult, targets: np.ndarray, lam: float | None = None)
     tracks, used, model, p = result.tracks, result.used, result.model, result.params
     valid = tracks.valid[:, used] & np.isfinite(targets[:, used]).all(axis=2)
     sdm = SparseDeformableModel(model.points, graph=model.graph)
-    basis = tracks.basis[used]
-    if not result.study.la_planes:
-        normals = np.stack([result.study.planes[n].geometry.normal for n in tracks.plane[used]])
-        basis = np.concatenate([basis, normals[:, :, None]], axis=2)
+    basis = control_observations(result.study, tracks)[0][used]
     system = sdm.system(model.control_idx, lam=lam or p.lam, basis=basis)
     fit = sdm.fit(model.control_idx, np.where(valid[..., None], targets[:, used], np.nan),
                   method=p.method, lam=lam or p.lam, gamma=p.gamma, group=p.group,
@@ -139,10 +138,10 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     print("\n".join(track_table(phantom, result, apparent, material)))
     print("\nmodel points at ES (mm): median |error| | radial | circ | long | endo | mid | epi")
-    tracked = np.where(np.isfinite(apparent), result.tracks.positions, np.nan)
-    runs = {"tracks as tracked": result.positions,
-            "refit: tracks where the truth is defined": refit(result, tracked),
-            "oracle: apparent positions": refit(result, apparent),
+    runs = {"as analyzed (observations moved to the material points)": result.positions,
+            "observations at the tag-line crossings (no sdm_logic.crossing)":
+                refit(result, result.tracks.positions),
+            "oracle: apparent positions (perfect tracking)": refit(result, apparent),
             "oracle: material in-plane positions": refit(result, material)}
     lam = result.params.lam
     for factor in (0.1, 10.0):

@@ -18,6 +18,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ._checks import check_choice, check_dense_spacing, check_nonnegative, check_positive
+from .crossing import material_targets
 from .errors import CancelledError, InputError, ParameterError
 from .imageio import CineStudy
 from .model import MeshlessModel, build_model
@@ -324,23 +325,26 @@ def _prepare(
 def _fit(
     sdm: SparseDeformableModel,
     system,
+    study: CineStudy,
     model: MeshlessModel,
     tracks: ControlTracks,
     used: np.ndarray,
     params: SDMParameters,
 ) -> Fit:
+    """The method's fit; with long-axis planes (through-plane motion observed) a second
+    one to the observations moved from the tag-line crossings to the ED points
+    (:mod:`sdm_logic.crossing`)."""
     valid = tracks.valid[:, used]
     targets = np.where(valid[:, :, None], tracks.positions[:, used], np.nan)
-    return sdm.fit(
-        model.control_idx,
-        targets,
-        method=params.method,
-        lam=params.lam,
-        gamma=params.gamma,
-        group=params.group,
-        valid=valid,
-        system=system,
-    )
+
+    def fit(observed: np.ndarray) -> Fit:
+        return sdm.fit(model.control_idx, observed, method=params.method, lam=params.lam,
+                       gamma=params.gamma, group=params.group, valid=valid, system=system)
+
+    first = fit(targets)
+    if not study.la_planes:
+        return first
+    return fit(material_targets(study, tracks, used, model, targets, first.positions))
 
 
 def compare_methods(
@@ -371,7 +375,7 @@ def compare_methods(
         _report(progress, 0.65 + 0.3 * k / len(methods), f"deforming the model ({method})")
         p = replace(params, method=method)
         t0 = time.perf_counter()
-        fit = _fit(sdm, system, model, tracks, used, p)
+        fit = _fit(sdm, system, study, model, tracks, used, p)
         t_fit = time.perf_counter() - t0
         t0 = time.perf_counter()
         strain = compute(
