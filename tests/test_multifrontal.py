@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
-from sdm_logic.errors import ObservabilityError
+from sdm_logic.errors import InputError, ObservabilityError
 from sdm_logic.graph import build_graph
 from sdm_logic.solver.multifrontal import NestedDissectionCholesky
 
@@ -85,3 +85,27 @@ def test_shape_mismatch_is_rejected():
     pts = np.zeros((10, 3))
     with pytest.raises(ValueError, match="shape"):
         NestedDissectionCholesky(sp.eye(30), pts, block=4)
+
+
+def test_inverse_gram_matches_dense_solve():
+    """``B^T A^-1 B`` from the forward sweep equals it from LU solves, empty columns included."""
+    rng = np.random.default_rng(7)
+    pts = rng.normal(size=(400, 3)) * [3.0, 1.0, 0.5]
+    A = block_spd(pts, 4, seed=7)
+    f = NestedDissectionCholesky(A, pts, block=4, leaf=16)
+    owners = rng.choice(len(pts), size=60)  # repeated points too
+    rows = (4 * owners[:, None] + np.arange(4)).ravel()
+    cols = np.repeat(np.arange(60), 4)
+    B = sp.csc_matrix((rng.normal(size=rows.size), (rows, cols)), shape=(A.shape[0], 61))
+    ref = B.T @ spl.splu(A.tocsc()).solve(B.toarray())
+    gram = f.inverse_gram(B)
+    assert np.abs(gram - ref).max() <= 1e-9 * np.abs(ref).max()
+    assert np.array_equal(gram[:, 60], np.zeros(61))
+
+
+def test_inverse_gram_rejects_columns_across_points():
+    pts = np.random.default_rng(8).normal(size=(100, 3))
+    f = NestedDissectionCholesky(block_spd(pts, 4, seed=8), pts, block=4)
+    B = sp.csc_matrix(([1.0, 1.0], ([0, 4 * 99], [0, 0])), shape=(400, 1))
+    with pytest.raises(InputError, match="one point"):
+        f.inverse_gram(B)

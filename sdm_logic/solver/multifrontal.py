@@ -307,6 +307,83 @@ class NestedDissectionCholesky:
             f.L_oo, f.L_uo = L_oo, np.ascontiguousarray(L_uo)
         self._active = [f for f in self._fronts if f.stop > f.start]
 
+    def inverse_gram(
+        self, B: sp.spmatrix, progress: Callable[[float], None] | None = None
+    ) -> np.ndarray:
+        """``B^T A^-1 B`` for a sparse ``B`` whose columns each touch one point's unknowns.
+
+        ``A^-1 = P^T L^-T L^-1 P``, so the result is ``W^T W`` with
+        ``W = L^-1 P B``: the forward sweep only.  A column nonzero in one front
+        stays zero outside that front and its ancestors, so each front sweeps
+        only the columns of its subtree (a contiguous range once the columns are
+        sorted by front) and adds its rows' share ``W_f^T W_f`` to the result:
+        about a tenth of the work of :meth:`solve` on the dense columns of ``B``
+        for the model's control points.
+
+        Parameters
+        ----------
+        B : sparse matrix of shape (N, m)
+            Every column's nonzeros lie in the unknowns of one point.
+        progress : callable, optional
+            ``progress(fraction of fronts swept)``, at most every 0.25 s; an
+            exception it raises (a cancellation) aborts.
+
+        Returns
+        -------
+        ndarray of shape (m, m)
+            Symmetric positive semi-definite.
+        """
+        B = sp.csc_matrix(B)
+        rank = np.empty(len(self.perm), dtype=np.intp)
+        rank[self.perm] = np.arange(len(self.perm))
+        owner = np.empty(len(self.perm), dtype=np.intp)  # permuted unknown -> its front
+        for t, f in enumerate(self._fronts):
+            owner[f.start : f.stop] = t
+        if B.shape[0] != len(self.perm):
+            raise InputError(f"B has {B.shape[0]} rows, expected {len(self.perm)}")
+        first = np.diff(B.indptr) > 0
+        col_front = np.full(B.shape[1], len(self._fronts))  # empty columns: no front
+        col_front[first] = owner[rank[B.indices[B.indptr[:-1][first]]]]
+        point = B.indices // self.block
+        if np.any(point != np.repeat(point[B.indptr[:-1][first]], np.diff(B.indptr)[first])):
+            raise InputError("B: the nonzeros of every column must lie in one point's unknowns")
+        order = np.argsort(col_front, kind="stable")
+        gram = np.zeros((B.shape[1], B.shape[1]))
+        with limited_blas():
+            self._gram_sweep(B[:, order], rank, col_front[order], gram, Throttle(progress))
+        out = np.empty_like(gram)
+        out[np.ix_(order, order)] = gram
+        return out
+
+    def _gram_sweep(self, B: sp.csc_matrix, rank: np.ndarray, col_front: np.ndarray,
+                    gram: np.ndarray, progress: Throttle) -> None:
+        """Forward sweep of the columns of ``B`` (sorted by front) into ``gram`` (in place)."""
+        lo = np.arange(len(self._fronts))  # first front of every subtree (postorder)
+        local = np.full(len(self.perm), -1, dtype=np.intp)
+        updates: dict[int, tuple[int, np.ndarray]] = {}
+        for t, f in enumerate(self._fronts):
+            progress(t / len(self._fronts))
+            for c in f.children:
+                lo[t] = min(lo[t], lo[c])
+            a, b = np.searchsorted(col_front, [lo[t], t + 1])
+            o, u = f.stop - f.start, len(f.update)
+            local[f.start : f.stop] = np.arange(o)
+            local[f.update] = np.arange(o, o + u)
+            X = np.zeros((o + u, b - a))
+            own = B[:, np.searchsorted(col_front, t) : b].tocoo()
+            X[local[rank[own.row]], own.col + (b - a - own.shape[1])] = own.data
+            for c in f.children:
+                if c in updates:
+                    ca, U = updates.pop(c)
+                    X[local[self._fronts[c].update], ca - a : ca - a + U.shape[1]] += U
+            if o:
+                y = dtrsm(1.0, f.L_oo, X[:o], lower=1)
+                gram[a:b, a:b] += y.T @ y
+                if u:
+                    X[o:] -= f.L_uo @ y
+            if u and b > a:
+                updates[t] = (a, X[o:])
+
     def solve(self, b: np.ndarray) -> np.ndarray:
         """Solve ``A x = b``.
 

@@ -11,9 +11,11 @@ condition number of ``A`` by orders of magnitude
 
 Everything the iterations need lives in control space.  With the factor, the
 *response* ``G_c = lam D_c A^-1 D_c^T`` (m, m) maps control targets to fitted
-control positions and ``G = lam D A^-1 D_c^T`` (n, m) to all positions; both are
-formed with one multi-column triangular solve when they fit in memory, and then
-every iteration, frame and sample costs dense products only.
+control positions; it is formed when it fits in memory, from the forward
+sweep of the factor over the sparse columns of ``D_c^T``
+(:meth:`~sdm_logic.solver.multifrontal.NestedDissectionCholesky.inverse_gram`),
+and then every iteration, frame and sample costs dense products only; the
+positions of all points take one multi-column solve at the end.
 
 Partial observations (a control point seen along ``k < 3`` orthonormal
 directions ``B``, unseen along their complement ``N``) are exact without a
@@ -39,9 +41,7 @@ from .multifrontal import NestedDissectionCholesky, Throttle
 __all__ = ["normalize", "build_K", "build_D", "NormalSystem"]
 
 DENSE_BYTES = 512 * 2**20
-"""Memory allowed for the dense responses ``G_c`` and ``G`` (bytes)."""
-_CHUNK = 256
-"""Right-hand-side columns per triangular solve when forming the responses."""
+"""Memory allowed for the dense response ``G_c`` (bytes)."""
 
 
 def normalize(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -182,7 +182,7 @@ class NormalSystem:
         half = None if progress is None else (lambda f: progress(0.5 * f))
         self._factor = NestedDissectionCholesky(A + self.rho * sp.eye(A.shape[0]), vh[:, :3],
                                                 progress=half)
-        fits = (m + n) * m * 8 <= DENSE_BYTES
+        fits = m * m * 8 <= DENSE_BYTES
         if dense is None:
             dense = fits
         if self.partial and not dense:
@@ -191,10 +191,9 @@ class NormalSystem:
                 f"(over {DENSE_BYTES // 2**20} MB): use fewer control points"
             )
         self.Gc: np.ndarray | None = None
-        self.G: np.ndarray | None = None
         if dense:
-            self._form_responses(Throttle(None if progress is None
-                                          else lambda f: progress(0.5 + 0.4 * f)))
+            self.Gc = lam * self._factor.inverse_gram(
+                self.Dc.T, None if progress is None else lambda f: progress(0.5 + 0.4 * f))
         self._unseen = bool(np.any(self.mask.sum(axis=1) < 3))
         if self._unseen:
             tick(0.9)
@@ -207,18 +206,6 @@ class NormalSystem:
     def _solve(self, b: np.ndarray) -> np.ndarray:
         """Solve ``A x = b`` for ``b`` of shape (4n, r)."""
         return self._factor.solve(b)
-
-    def _form_responses(self, progress: Throttle) -> None:
-        Gc = np.empty((self.m, self.m))
-        G = np.empty((self.n, self.m))
-        DcT = self.Dc.T.tocsc()
-        for start in range(0, self.m, _CHUNK):
-            progress(start / self.m)
-            stop = min(start + _CHUNK, self.m)
-            Z = self.lam * self._solve(DcT[:, start:stop].toarray())
-            Gc[:, start:stop] = self.Dc @ Z
-            G[:, start:stop] = self.D @ Z
-        self.Gc, self.G = Gc, G
 
     def _prepare_unseen(self, basis: np.ndarray) -> None:
         N = _complements(basis, self.mask)
@@ -344,10 +331,7 @@ class NormalSystem:
         """Displacements of all points, (r, n, 3), mm, for ``S`` of shape (q, r)."""
         u, _ = self._full_targets(S)
         r = S.shape[1]
-        if self.G is not None:
-            X = self.G @ u.reshape(self.m, 3 * r)
-        else:
-            X = self.D @ self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))
+        X = self.D @ self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))
         return np.moveaxis(X.reshape(self.n, 3, r), 2, 0)
 
     def transforms(self, S: np.ndarray) -> np.ndarray:
