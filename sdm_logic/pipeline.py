@@ -23,6 +23,7 @@ from .imageio import CineStudy
 from .model import MeshlessModel, build_model
 from .quality import QualityReport, assess, gross_error_flags
 from .solver import METHODS, Fit, Method, SparseDeformableModel
+from .solver.multifrontal import limited_blas
 from .strain import Strain, StrainCurves, compute, curves
 from .tagging import (
     ControlTracks,
@@ -357,6 +358,13 @@ def compare_methods(
     dict of method name to AnalysisResult
     """
     params = params or SDMParameters()
+    with limited_blas():  # parallel by planes: BLAS threads would only compete with them
+        return _compare_methods(study, params, methods, progress)
+
+
+def _compare_methods(
+    study: CineStudy, params: SDMParameters, methods: tuple[str, ...], progress: Progress | None
+) -> dict[str, AnalysisResult]:
     timings: dict[str, float] = {}
     tracks, basis, used, model, notes, geometry = _prepare(study, params, progress, timings)
     factorizing = "factorizing the sparse deformable model"
