@@ -346,18 +346,20 @@ def _fit(
 ) -> Fit:
     """The method's fit; with long-axis planes (through-plane motion observed) a second
     one to the observations moved from the tag-line crossings to the ED points
-    (:mod:`sdm_logic.crossing`)."""
+    (:mod:`sdm_logic.crossing`), started from the first."""
     valid = tracks.valid[:, used]
     targets = np.where(valid[:, :, None], tracks.positions[:, used], np.nan)
 
-    def fit(observed: np.ndarray) -> Fit:
+    def fit(observed: np.ndarray, start: Fit | None = None) -> Fit:
         return sdm.fit(model.control_idx, observed, method=params.method, lam=params.lam,
-                       gamma=params.gamma, group=params.group, valid=valid, system=system)
+                       gamma=params.gamma, group=params.group, valid=valid, system=system,
+                       start=start)
 
     first = fit(targets)
     if not study.la_planes:
         return first
-    return fit(material_targets(study, tracks, used, model, targets, first.positions))
+    moved = material_targets(study, tracks, used, model, targets, first.positions)
+    return fit(moved, start=first)
 
 
 def compare_methods(

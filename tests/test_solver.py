@@ -433,3 +433,40 @@ def test_axis_aligned_fast_path_equals_general_observations(problem, rng):
     S = rng.normal(size=(3 * len(idx), 4))
     assert np.abs(full.predict(S) - general.predict(S)).max() < 1e-12
     assert np.abs(full.displacements(S) - general.displacements(S)).max() < 1e-12
+
+
+# --------------------------------------------------------------------------- warm start
+
+
+@pytest.mark.parametrize("method", ["l1l2", "l1"])
+def test_start_from_a_nearby_fit_gives_the_same_answer_in_fewer_iterations(rng, method):
+    """A fit to slightly moved targets, started from the first fit, reaches the cold answer."""
+    pts = shell_points(rng, 800)
+    idx = rng.choice(len(pts), 160, replace=False)
+    sdm = SparseDeformableModel(pts)
+    frames = np.stack([affine_map(pts[idx]) + rng.normal(0, 0.03, (160, 3)) for _ in range(3)])
+    frames[:, :16] += rng.normal(0, 1.0, (3, 16, 3))
+    valid = rng.random((3, 160)) > 0.2
+    system = sdm.system(idx, lam=1.0)
+    kw = dict(method=method, valid=valid, system=system)
+    first = sdm.fit(idx, frames, **kw)
+    moved = frames + rng.normal(0, 0.005, frames.shape)  # a small correction of the targets
+    cold = sdm.fit(idx, moved, **kw)
+    warm = sdm.fit(idx, moved, start=first, **kw)
+    assert warm.converged and cold.converged
+    assert abs(warm.energy[-1] - cold.energy[-1]) <= 1e-5 * cold.energy[-1]
+    assert np.abs(warm.positions - cold.positions).max() < 1e-3 * sdm.graph.median_distance
+    if method == "l1l2":  # ADMM restarts its dual variable: fewer iterations are not assured
+        assert len(warm.energy) < 0.8 * len(cold.energy), (len(warm.energy), len(cold.energy))
+
+
+def test_start_must_be_a_fit_of_the_same_frames(rng, problem):
+    pts, idx = problem
+    sdm = SparseDeformableModel(pts)
+    targets = affine_map(pts[idx])
+    system = sdm.system(idx, lam=1.0)
+    single = sdm.fit(idx, targets, system=system)
+    with pytest.raises(InputError, match="start was fitted to 1 frames"):
+        sdm.fit(idx, np.stack([targets, targets]), system=system, start=single)
+    with pytest.raises(ParameterError, match="start must be a Fit"):
+        sdm.fit(idx, targets, system=system, start=np.zeros((120, 3)))

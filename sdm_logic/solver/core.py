@@ -9,7 +9,7 @@ from typing import Literal
 import numpy as np
 
 from .._checks import check_choice, check_nonnegative, check_points, check_positive
-from ..errors import InputError, ObservabilityError
+from ..errors import InputError, ObservabilityError, ParameterError
 from ..graph import NeighborGraph, build_graph
 from .iterations import Solution, solve_l1, solve_l1l2, solve_ldm
 from .multifrontal import limited_blas
@@ -164,6 +164,7 @@ class SparseDeformableModel:
         tol: float = 1e-6,
         max_iter: int | None = None,
         system: NormalSystem | None = None,
+        start: Fit | None = None,
     ) -> Fit:
         """Deform the model so that control points follow their targets.
 
@@ -207,6 +208,13 @@ class SparseDeformableModel:
             validation's SDM-L1, ``lam = 0.053`` mm, takes 6x fewer iterations
             at ``rho / 2 = 0.5`` than at ``rho / 2 = lam``; see
             :func:`~sdm_logic.solver.iterations.solve_l1`).
+        start : Fit, optional
+            A fit on the same ``system`` and frames whose answer is close, e.g.
+            to targets moved by a small correction: the iterations start from
+            its sparse errors (``l1l2``; LDM when it iterates) or its residuals
+            (``l1``, whose ADMM dual variable starts at zero all the same).  The
+            problems are convex, so the answer is the same within ``tol``; only
+            the iteration count changes.
 
         Returns
         -------
@@ -234,15 +242,17 @@ class SparseDeformableModel:
         if method == "l1l2":
             g = check_nonnegative(gamma, "gamma", unit="mm", optional=True)
             g = self.default_gamma() if g is None else g
+        x0 = None if start is None else _start_vector(system, start, method, Y.shape)
         with limited_blas():
             if method == "ldm":
                 missing = np.broadcast_to(weight == 0, Y.shape)
-                sol = solve_ldm(system, Y, missing, tol=tol, max_iter=iters)
+                sol = solve_ldm(system, Y, missing, tol=tol, max_iter=iters, start=x0)
             elif method == "l1l2":
-                sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters)
+                sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters,
+                                 start=x0)
             else:
                 sol = solve_l1(system, Y, weight * (lam / system.lam), groups, tol=tol,
-                               max_iter=iters)
+                               max_iter=iters, start=x0)
             return self._package(system, sol, Y, single, method, lam, g)
 
     # -- helpers ---------------------------------------------------------------
@@ -360,6 +370,20 @@ def _dense_pays(method: str, n_rhs: int, m: int) -> bool | None:
     """
     iterations = {"ldm": 1, "l1l2": 30, "l1": 150}.get(method, 30)
     return None if 3 * n_rhs * iterations >= m else False
+
+
+def _start_vector(system: NormalSystem, start: Fit, method: str, shape) -> np.ndarray:
+    """First iterate (q, r) from a previous fit: its sparse errors, or residuals for ``l1``."""
+    if not isinstance(start, Fit):
+        raise ParameterError(f"start must be a Fit, got {type(start).__name__}")
+    values = np.asarray(start.residuals if method == "l1" else start.outliers, float)
+    values = values[None] if values.ndim == 2 else values
+    if values.shape[:2] != (shape[1], system.m) or values.shape[2] != system.mask.shape[1]:
+        raise InputError(
+            f"start was fitted to {values.shape[0]} frames of {values.shape[1]} control points, "
+            f"not {shape[1]} of {system.m}: pass a fit on the same system and frames"
+        )
+    return np.ascontiguousarray(values[:, system.mask].T)
 
 
 def _data_weight(system: NormalSystem, method: str, lam: float | None) -> float:

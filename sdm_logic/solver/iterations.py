@@ -94,6 +94,7 @@ def solve_ldm(
     *,
     tol: float = 1e-6,
     max_iter: int = 500,
+    start: np.ndarray | None = None,
 ) -> Solution:
     """Laplacian deformable model, Eq. 3: one least-squares solve.
 
@@ -103,13 +104,14 @@ def solve_ldm(
     system) fills them in exactly;
     ``e`` then holds the filled-in values.  Without the dense responses the
     missing entries are filled by the iterations of :func:`solve_l1l2`
-    (``tau`` 0 on missing, inf on observed entries; ``tol``, ``max_iter``).
+    (``tau`` 0 on missing, inf on observed entries; ``tol``, ``max_iter``,
+    ``start``: the first filled-in values).
     """
     S = Y.copy()
     if missing is not None and missing.any():
         if not system.dense_observations:
             tau = np.where(missing, 0.0, np.inf)
-            return solve_l1l2(system, Y, tau, None, tol=tol, max_iter=max_iter)
+            return solve_l1l2(system, Y, tau, None, tol=tol, max_iter=max_iter, start=start)
         for col in np.flatnonzero(missing.any(axis=0)):
             J, seen = np.flatnonzero(missing[:, col]), np.flatnonzero(~missing[:, col])
             rhs = system.observation_block(J, seen) @ Y[seen, col]
@@ -127,6 +129,7 @@ def solve_l1l2(
     *,
     tol: float,
     max_iter: int,
+    start: np.ndarray | None = None,
 ) -> Solution:
     """L2 + sparse outlier model, Eq. 5, by the alternating scheme of Eq. 6-8, accelerated.
 
@@ -149,7 +152,9 @@ def solve_l1l2(
 
     ``tau`` may vary per entry: 0 marks missing observations (no data term),
     ``inf`` entries carry no error term (plain least squares, used for LDM
-    with missing observations).
+    with missing observations).  ``start`` (q, r) is the first iterate of ``e``
+    (default zeros), e.g. the answer of a problem with nearly the same ``Y``:
+    the problem is convex, so it changes the iterations, not the minimizer.
     """
     lam = system.lam
     tau = np.broadcast_to(tau, Y.shape)
@@ -160,8 +165,9 @@ def solve_l1l2(
                 + lam * _penalty(e, gamma[:, cols], groups))
 
     every = np.arange(Y.shape[1])
-    x = np.zeros_like(Y)  # kept point, its fit and energy per column
-    Px = system.predict(Y)
+    # kept point (no error on entries without an error term), its fit and energy per column
+    x = np.zeros_like(Y) if start is None else np.where(np.isfinite(tau), start, 0.0)
+    Px = system.predict(Y + x)
     Fx = energy(x, Px, every)
     x_prev, Px_prev = x.copy(), Px.copy()
     w, Pw = x.copy(), Px.copy()  # extrapolated point and its fit
@@ -217,6 +223,7 @@ def solve_l1(
     tol: float,
     max_iter: int,
     relax: float = 1.6,
+    start: np.ndarray | None = None,
 ) -> Solution:
     """L1 model, Eq. 4, by ADMM on the residual ``z = D_c T - V'``.
 
@@ -242,11 +249,13 @@ def solve_l1(
     ``lam`` is then only the initial penalty; it sets the speed, not the
     minimizer (measured in ``benchmarks/README.md``, "Validation solver":
     ``lam_1 = 0.053`` mm took 5413 iterations at ``rho / 2 = lam_1`` and
-    848 at ``rho / 2 = 0.5`` over the quick ``sdm validate``).
+    848 at ``rho / 2 = 0.5`` over the quick ``sdm validate``).  ``start``
+    (q, r) is the first ``z`` (default zeros), e.g. the residual ``P - Y`` of a
+    problem with nearly the same ``Y``; the minimizer does not depend on it.
     """
     lam = system.lam
     mu, predict = lam, system.predict
-    z = np.zeros_like(Y)
+    z = np.zeros_like(Y) if start is None else start.copy()
     u = np.zeros_like(Y)
     energies = []
     limit = 1e-2 * tol * np.sqrt(Y.shape[0]) * max(float(np.abs(Y).max()), 1e-12)
