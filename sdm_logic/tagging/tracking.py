@@ -320,6 +320,8 @@ class _PlaneTracker:
         field = PhaseField(filt(self.frames[t], cert))
         noise = filt.noise_amplitude(noise_sigma(self.frames[t]), cert)
         snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
+        if self.refiner is not None and snr >= opt.min_tag_snr:
+            self.refiner.model_signed(a)  # magnitude SPAMM: the signed family is in the image
         if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
         self.handoff, self.k, self.filt = t, k, filt
@@ -328,9 +330,6 @@ class _PlaneTracker:
         self.tgt_d = signed_targets(self.tgt_d, a, field.sample(xd[t])[0])
         self.tgt_c = signed_targets(self.tgt_c, a, field.sample(self.xc[t, :n_tag])[0])
         self.amp_ref = np.median(field.sample(self.xc[t, :n_tag])[2], axis=0)
-        if self.refiner is not None:
-            self.refiner.hand_off(k, a, self.frames[t], _certainty(xd[t], cm.shape, _REACH),
-                                  self.xc[t])
 
     def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
         """Noise amplitude of the Gabor responses of frame ``t``: a map under a certainty."""
