@@ -354,6 +354,7 @@ class DenseRefiner:
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
         self.signed: np.ndarray | None = None  # the signed family on the pair, once modeled
+        self.robust = self.points.copy()  # the robust positions of the last frame
 
     def _inverse_gradients(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Which points have a usable deformation gradient at ``positions`` (N, 2), and its
@@ -372,6 +373,16 @@ class DenseRefiner:
         self.fit.harmonics = lattice_harmonics(a)
         self.signed = np.asarray(a, float) / 2
 
+    def reanchor(self, robust: np.ndarray) -> None:
+        """Take ``robust`` (N, 2) as the last frame's robust positions, keeping the results.
+
+        The robust field changes its tag family at a hand-off, and with it its
+        bias: the corrections are re-expressed against the new field so the
+        next frame starts where this one ended.
+        """
+        self.offset = self.robust + self.offset - robust
+        self.robust = np.array(robust, float)
+
     def step(
         self, image: np.ndarray, certainty: np.ndarray, robust: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -388,6 +399,7 @@ class DenseRefiner:
         x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,
                                dk=dk, signed=self.signed)
         good = self.ok & (res < self.tol) & (np.hypot(*(x - robust).T) <= self.max_jump)
+        self.robust = robust.copy()
         self.k = np.where(good[:, None, None], k, self.k)
         self.offset = np.where(good[:, None], x - robust, self._neighbor_offset(x - robust, good))
         return np.where(good[:, None], x, robust), np.where(good, res, np.inf)
