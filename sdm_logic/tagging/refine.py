@@ -90,6 +90,36 @@ class LocalTagFit:
         inner = off[np.hypot(*off.T) <= self.radius]
         self.full_weight = float(np.sum(np.exp(-0.5 * np.sum(inner**2, 1) / self.sigma**2)))
 
+    def _window(self, certainty: np.ndarray, x: np.ndarray):
+        """Offsets ``di, dj`` (N, P) of the window pixels from ``x`` (N, 2), their flat
+        indices (N, P), weights (N, P) (certainty times the Gaussian) and support (N,)."""
+        rows, cols = certainty.shape
+        f32 = np.float32
+        base = np.round(x).astype(int)
+        pi = base[:, :1] + self.offsets[None, :, 0]
+        pj = base[:, 1:] + self.offsets[None, :, 1]
+        di = (pi - x[:, :1]).astype(f32)
+        dj = (pj - x[:, 1:]).astype(f32)
+        inside = (pi >= 0) & (pi < cols) & (pj >= 0) & (pj < rows)
+        flat = np.clip(pj, 0, rows - 1) * cols + np.clip(pi, 0, cols - 1)
+        r2 = di * di + dj * dj
+        window = np.exp(f32(-0.5 / self.sigma**2) * r2) * (r2 <= f32(self.radius**2))
+        w = np.where(inside, certainty.ravel()[flat].astype(f32), f32(0)) * window
+        support = w.sum(axis=1) >= _MIN_SUPPORT * self.full_weight
+        w[~support] = window[~support]  # keeps the algebra well-posed; flagged by ``support``
+        return di, dj, flat, w, support
+
+    def noise_amplitude(self, certainty: np.ndarray, x: np.ndarray, noise_sigma: float
+                        ) -> np.ndarray:
+        """Amplitude ``2 sigma_n sqrt(sum w^2) / sum w`` (N,) of white noise in a fitted component.
+
+        The least-squares amplitude of a sinusoid fitted with weights ``w`` to
+        noise of std ``noise_sigma``; the same measure as
+        :meth:`~sdm_logic.tagging.phase.GaborFilter.noise_amplitude`.
+        """
+        w = self._window(certainty, x)[3].astype(float)
+        return 2 * noise_sigma * np.sqrt(np.sum(w * w, axis=1)) / np.sum(w, axis=1)
+
     def __call__(
         self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray,
         dk: np.ndarray | None = None,
@@ -135,23 +165,11 @@ class LocalTagFit:
             Whether the window held enough myocardium for a well-posed fit
             (phases without support are not meaningful).
         """
-        rows, cols = image.shape
         f32 = np.float32
-        base = np.round(x).astype(int)
-        pi = base[:, :1] + self.offsets[None, :, 0]
-        pj = base[:, 1:] + self.offsets[None, :, 1]
-        di = (pi - x[:, :1]).astype(f32)
-        dj = (pj - x[:, 1:]).astype(f32)
-        inside = (pi >= 0) & (pi < cols) & (pj >= 0) & (pj < rows)
-        flat = np.clip(pj, 0, rows - 1) * cols + np.clip(pi, 0, cols - 1)
-        r2 = di * di + dj * dj
-        window = np.exp(f32(-0.5 / self.sigma**2) * r2) * (r2 <= f32(self.radius**2))
-        w = np.where(inside, certainty.ravel()[flat].astype(f32), f32(0)) * window
-        support = w.sum(axis=1) >= _MIN_SUPPORT * self.full_weight
-        w[~support] = window[~support]  # keeps the algebra well-posed; flagged by ``support``
+        di, dj, flat, w, support = self._window(certainty, x)
         combos = np.concatenate([np.eye(2), self.harmonics]).astype(f32)
         n_basis = 3 + 2 * len(combos)
-        basis = np.empty((len(x), n_basis, pi.shape[1]), f32)
+        basis = np.empty((len(x), n_basis, di.shape[1]), f32)
         basis[:, 0], basis[:, 1], basis[:, 2] = 1.0, di, dj
         kk = k.astype(f32)
         if dk is not None:
@@ -363,6 +381,23 @@ class DenseRefiner:
         sane = np.all(np.isfinite(grad), axis=(1, 2)) & (np.abs(np.linalg.det(grad)) > 0.1)
         return sane, np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
 
+    def signed_snr(self, a: np.ndarray, image: np.ndarray, certainty: np.ndarray,
+                   noise_sigma: float) -> float:
+        """Median SNR of the signed family ``a k / 2`` fitted beside the tags at the last results.
+
+        The weaker component's amplitude over the noise amplitude of a fitted
+        component (:meth:`LocalTagFit.noise_amplitude`) of image noise of std
+        ``noise_sigma``: about 1 where the family is absent (saturation tags,
+        CSPAMM), whatever the tags' own strength (the fit separates the families,
+        unlike a filter bank).
+        """
+        x = self.robust + self.offset
+        probe = LocalTagFit(self.fit.sigma, lattice_harmonics(a))
+        amp = probe.components(image, certainty, x, self.k)[1]
+        rows = _rows_of(probe.harmonics, np.asarray(a, float) / 2) + 2
+        snr = amp[:, rows].min(axis=1) / probe.noise_amplitude(certainty, x, noise_sigma)
+        return float(np.median(snr[self.ok]))
+
     def model_signed(self, a: np.ndarray) -> None:
         """Fit the signed family ``a k / 2`` beside the tag pair from now on.
 
@@ -411,7 +446,10 @@ class DenseRefiner:
         point starts the next frame from its neighbors' rather than from a stale one.
         """
         use = self.use & good[self.nbr]
-        vals = np.where(use[..., None], offset[self.nbr], np.nan)
-        with np.errstate(all="ignore"):
-            med = np.nanmedian(vals, axis=1) if use.any() else np.full_like(offset, np.nan)
-        return np.where(np.isfinite(med), med, self.offset)
+        vals = np.where(use[..., None], offset[self.nbr], np.inf)
+        vals.sort(axis=1)
+        count = use.sum(axis=1)
+        rows = np.arange(len(vals))
+        lo, hi = np.clip((count - 1) // 2, 0, None), np.clip(count // 2, 0, None)
+        med = 0.5 * (vals[rows, lo] + vals[rows, hi])
+        return np.where((count > 0)[:, None], med, self.offset)

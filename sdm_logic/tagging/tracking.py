@@ -319,8 +319,12 @@ class _PlaneTracker:
         field = PhaseField(filt(self.frames[t], cert))
         noise = filt.noise_amplitude(noise_sigma(self.frames[t]), cert)
         snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
-        if self.refiner is not None and snr >= opt.min_tag_snr:
-            self.refiner.model_signed(a)  # magnitude SPAMM: the signed family is in the image
+        if self.refiner is not None and self.refiner.signed is None:
+            # magnitude SPAMM (not saturation tags, not CSPAMM): the signed family is in the image
+            if self.refiner.signed_snr(a, self.frames[t], _certainty(xd[t], cm.shape, _REACH),
+                                       noise_sigma(self.frames[t])) < opt.min_tag_snr:
+                return
+            self.refiner.model_signed(a)
         # a phase locates a point to noise / (SNR |k|): the signed family must make up for its
         # lower frequency before it locates points at least as well as the tag family
         ratio = float(np.mean(np.hypot(*self.k.T)) / np.mean(np.hypot(*k.T)))
