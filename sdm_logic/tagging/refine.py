@@ -29,26 +29,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .harp import limit_steps
-from .lattice import wrap
+from .lattice import signed_targets, wrap
 
-__all__ = ["SUM_DIFFERENCE", "DenseRefiner", "LocalTagFit", "dense_grid", "lattice_harmonics",
-           "local_gradients", "refine_points"]
+__all__ = ["DenseRefiner", "LocalTagFit", "dense_grid", "local_gradients", "refine_points"]
 
 _MIN_SUPPORT = 0.35  # fraction of the full window's weight a fit needs
 _RIDGE = 1e-6  # relative to the mean diagonal of the normal matrix
-SUM_DIFFERENCE = np.array([[1.0, 1.0], [1.0, -1.0]])
-"""Harmonics of a grid's tag pair in its local model: ``k_1 + k_2`` and ``k_1 - k_2``."""
-
-
-def lattice_harmonics(a: np.ndarray) -> np.ndarray:
-    """Components of the magnitude-SPAMM lattice beside the tag pair ``k``, (4, 2).
-
-    The lattice of ``|f cos a cos b + (1 - f)|`` to second order: besides the
-    tag pair, its sum and difference and the signed family ``s = a k / 2``
-    (:func:`~sdm_logic.tagging.lattice.signed_family`); rows are each
-    component's coefficients on the pair.
-    """
-    return np.vstack([SUM_DIFFERENCE, np.asarray(a, float) / 2])
 
 
 def dense_grid(dense: np.ndarray, ctrl: np.ndarray, lo: np.ndarray, step_px: float) -> np.ndarray:
@@ -71,16 +57,10 @@ class LocalTagFit:
     ----------
     sigma : float
         Gaussian window standard deviation, pixels (truncated at 2 sigma).
-    harmonics : ndarray of shape (H, 2), optional
-        Further components of the model beside the tracked pair ``k_1``,
-        ``k_2``, as coefficients on the pair (their phases are
-        ``harmonics @ theta``); default :data:`SUM_DIFFERENCE`, with
-        :func:`lattice_harmonics` the magnitude-SPAMM lattice.
     """
 
-    def __init__(self, sigma: float, harmonics: np.ndarray = SUM_DIFFERENCE) -> None:
+    def __init__(self, sigma: float) -> None:
         self.sigma = float(sigma)
-        self.harmonics = np.asarray(harmonics, float).reshape(-1, 2)
         self.radius = 2.0 * self.sigma
         r = int(np.ceil(self.radius))
         oj, oi = np.mgrid[-r : r + 1, -r : r + 1]
@@ -90,53 +70,11 @@ class LocalTagFit:
         inner = off[np.hypot(*off.T) <= self.radius]
         self.full_weight = float(np.sum(np.exp(-0.5 * np.sum(inner**2, 1) / self.sigma**2)))
 
-    def _window(self, certainty: np.ndarray, x: np.ndarray):
-        """Offsets ``di, dj`` (N, P) of the window pixels from ``x`` (N, 2), their flat
-        indices (N, P), weights (N, P) (certainty times the Gaussian) and support (N,)."""
-        rows, cols = certainty.shape
-        f32 = np.float32
-        base = np.round(x).astype(int)
-        pi = base[:, :1] + self.offsets[None, :, 0]
-        pj = base[:, 1:] + self.offsets[None, :, 1]
-        di = (pi - x[:, :1]).astype(f32)
-        dj = (pj - x[:, 1:]).astype(f32)
-        inside = (pi >= 0) & (pi < cols) & (pj >= 0) & (pj < rows)
-        flat = np.clip(pj, 0, rows - 1) * cols + np.clip(pi, 0, cols - 1)
-        r2 = di * di + dj * dj
-        window = np.exp(f32(-0.5 / self.sigma**2) * r2) * (r2 <= f32(self.radius**2))
-        w = np.where(inside, certainty.ravel()[flat].astype(f32), f32(0)) * window
-        support = w.sum(axis=1) >= _MIN_SUPPORT * self.full_weight
-        w[~support] = window[~support]  # keeps the algebra well-posed; flagged by ``support``
-        return di, dj, flat, w, support
-
-    def noise_amplitude(self, certainty: np.ndarray, x: np.ndarray, noise_sigma: float
-                        ) -> np.ndarray:
-        """Amplitude ``2 sigma_n sqrt(sum w^2) / sum w`` (N,) of white noise in a fitted component.
-
-        The least-squares amplitude of a sinusoid fitted with weights ``w`` to
-        noise of std ``noise_sigma``; the same measure as
-        :meth:`~sdm_logic.tagging.phase.GaborFilter.noise_amplitude`.
-        """
-        w = self._window(certainty, x)[3].astype(float)
-        return 2 * noise_sigma * np.sqrt(np.sum(w * w, axis=1)) / np.sum(w, axis=1)
-
     def __call__(
         self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray,
         dk: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Fit the model around points ``x`` with wave vectors ``k``: phases of the pair.
-
-        The phases (N, 2) and amplitudes (N, 2) of the tracked pair and the
-        support (N,) of :meth:`components`.
-        """
-        phase, amplitude, support = self.components(image, certainty, x, k, dk)
-        return phase[:, :2], amplitude[:, :2], support
-
-    def components(
-        self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray,
-        dk: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Fit the model around points ``x`` with wave vectors ``k``: every component.
+        """Fit the model around points ``x`` with wave vectors ``k``.
 
         Parameters
         ----------
@@ -155,43 +93,52 @@ class LocalTagFit:
 
         Returns
         -------
-        phase : ndarray of shape (N, 2 + H)
-            Phases at ``x`` of the tracked pair then of the ``harmonics``, rad,
-            in the sign convention of the Gabor phase (the argument of the
-            ``exp(+i k . x)`` component).
-        amplitude : ndarray of shape (N, 2 + H)
-            Their modulation amplitudes ``|c_n|``, image units.
+        phase : ndarray of shape (N, 2)
+            Tag phases at ``x``, rad, in the sign convention of the Gabor phase
+            (the argument of the ``exp(+i k . x)`` component).
+        amplitude : ndarray of shape (N, 2)
+            Tag modulation amplitudes ``|c_n|``, image units.
         support : ndarray of shape (N,), bool
             Whether the window held enough myocardium for a well-posed fit
             (phases without support are not meaningful).
         """
+        rows, cols = image.shape
         f32 = np.float32
-        di, dj, flat, w, support = self._window(certainty, x)
-        combos = np.concatenate([np.eye(2), self.harmonics]).astype(f32)
-        n_basis = 3 + 2 * len(combos)
-        basis = np.empty((len(x), n_basis, di.shape[1]), f32)
+        base = np.round(x).astype(int)
+        pi = base[:, :1] + self.offsets[None, :, 0]
+        pj = base[:, 1:] + self.offsets[None, :, 1]
+        di = (pi - x[:, :1]).astype(f32)
+        dj = (pj - x[:, 1:]).astype(f32)
+        inside = (pi >= 0) & (pi < cols) & (pj >= 0) & (pj < rows)
+        flat = np.clip(pj, 0, rows - 1) * cols + np.clip(pi, 0, cols - 1)
+        r2 = di * di + dj * dj
+        window = np.exp(f32(-0.5 / self.sigma**2) * r2) * (r2 <= f32(self.radius**2))
+        w = np.where(inside, certainty.ravel()[flat].astype(f32), f32(0)) * window
+        support = w.sum(axis=1) >= _MIN_SUPPORT * self.full_weight
+        w[~support] = window[~support]  # keeps the algebra well-posed; flagged by ``support``
+        basis = np.empty((len(x), 11, pi.shape[1]), f32)
         basis[:, 0], basis[:, 1], basis[:, 2] = 1.0, di, dj
         kk = k.astype(f32)
         if dk is not None:
             hess = (0.25 * (dk + dk.transpose(0, 1, 3, 2))).astype(f32)  # H / 2
             dii, dij, djj = di * di, 2 * di * dj, dj * dj
-        theta = []
         for n in range(2):
-            theta.append(di * kk[:, n, :1] + dj * kk[:, n, 1:])
+            theta = di * kk[:, n, :1] + dj * kk[:, n, 1:]
             if dk is not None:
-                theta[n] += (hess[:, n, :1, 0] * dii + hess[:, n, :1, 1] * dij
-                             + hess[:, n, 1:, 1] * djj)
-        for c, (m1, m2) in enumerate(combos):
-            arg = m1 * theta[0] + m2 * theta[1]
-            np.cos(arg, out=basis[:, 3 + 2 * c])
-            np.sin(arg, out=basis[:, 4 + 2 * c])
+                theta += hess[:, n, :1, 0] * dii + hess[:, n, :1, 1] * dij + hess[:, n, 1:, 1] * djj
+            np.cos(theta, out=basis[:, 3 + 2 * n])
+            np.sin(theta, out=basis[:, 4 + 2 * n])
+        c1, s1, c2, s2 = basis[:, 3], basis[:, 4], basis[:, 5], basis[:, 6]
+        cc, ss, sc, cs = c1 * c2, s1 * s2, s1 * c2, c1 * s2
+        basis[:, 7], basis[:, 8] = cc - ss, sc + cs  # k_1 + k_2
+        basis[:, 9], basis[:, 10] = cc + ss, sc - cs  # k_1 - k_2
         sw = np.sqrt(w)
         basis *= sw[:, None, :]
         a = (basis @ basis.transpose(0, 2, 1)).astype(float)
         rhs = (basis @ (sw * image.ravel()[flat].astype(f32))[..., None]).astype(float)
-        a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / n_basis)[:, None, None] * np.eye(n_basis)
+        a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / 11)[:, None, None] * np.eye(11)
         coef = np.linalg.solve(a, rhs)[..., 0]
-        c = coef[:, 3::2] - 1j * coef[:, 4::2]  # a cos + b sin = Re[(a - i b) exp(i theta)]
+        c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]  # a cos + b sin = Re[(a - i b) exp(i theta)]
         return np.angle(c), np.abs(c), support
 
 
@@ -206,15 +153,10 @@ def refine_points(
     *,
     dk: np.ndarray | None = None,
     n_iter: int = 1,
-    signed: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Newton search for the positions whose locally fitted phase pair is ``target``.
 
     Steps ``x += K^-1 wrap(target - phase(x))``, at most a quarter tag spacing.
-    With ``signed`` the signed family's phases join the tag pair's: each
-    phase's residual is weighted by its fitted amplitude squared (its SNR: the
-    noise of every fitted component is alike), so the tag pair carries the
-    step while the tags are fresh and the signed family as they fade.
 
     Parameters
     ----------
@@ -233,50 +175,22 @@ def refine_points(
         Wave-vector derivatives (see :class:`LocalTagFit`).
     n_iter : int
         Newton iterations.
-    signed : ndarray of shape (2, 2), optional
-        The signed family on the pair (``a / 2`` of
-        :func:`~sdm_logic.tagging.lattice.signed_family`), two rows of
-        ``fit.harmonics``.  Its targets are ``signed @ target`` modulo pi: the
-        residuals are taken modulo pi (``wrap(2 r) / 2``), so the sign a
-        magnitude image hides needs no resolving.
 
     Returns
     -------
     x : ndarray of shape (N, 2)
         Positions, pixels.
     residual : ndarray of shape (N,)
-        Largest wrapped phase difference at ``x`` (with ``signed``: the
-        amplitude-weighted RMS of the four), rad; inf without support.
+        Largest wrapped phase difference at ``x``, rad; inf without support.
     """
     x = np.array(seed, float)
-    rows = None if signed is None else _rows_of(fit.harmonics, signed) + 2
     for it in range(n_iter + 1):
-        phase, amp, support = fit.components(image, certainty, x, k, dk)
-        r = wrap(target - phase[:, :2])
-        if rows is not None:
-            r = np.concatenate([r, wrap(2 * (target @ signed.T - phase[:, rows])) / 2], axis=1)
-            w = np.concatenate([amp[:, :2], amp[:, rows]], axis=1) ** 2
+        phase, _, support = fit(image, certainty, x, k, dk)
+        r = wrap(target - phase)
         if it == n_iter:
             break
-        if rows is None:
-            step = np.linalg.solve(k, r[..., None])[..., 0]
-        else:
-            jac = np.concatenate([k, signed @ k], axis=1)  # (N, 4, 2)
-            wj = w[..., None] * jac
-            step = np.linalg.solve(jac.transpose(0, 2, 1) @ wj + 1e-12 * np.eye(2),
-                                   np.einsum("nca,nc->na", wj, r)[..., None])[..., 0]
-        x += limit_steps(step, nominal)
-    res = np.abs(r).max(axis=1) if rows is None else np.sqrt(np.sum(w * r**2, 1) / np.sum(w, 1))
-    return x, np.where(support, res, np.inf)
-
-
-def _rows_of(table: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """Indices in ``table`` (H, 2) of ``rows`` (R, 2), each up to its sign."""
-    match = np.isclose(table[None], rows[:, None]).all(-1) | np.isclose(
-        table[None], -rows[:, None]).all(-1)
-    if not match.any(axis=1).all():
-        raise ValueError("refine_points: signed rows are not components of the fit")
-    return match.argmax(axis=1)
+        x += limit_steps(np.linalg.solve(k, r[..., None])[..., 0], nominal)
+    return x, np.where(support, np.abs(r).max(axis=1), np.inf)
 
 
 def local_gradients(
@@ -371,8 +285,6 @@ class DenseRefiner:
         self.nbr[~self.use] = 0
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
-        self.signed: np.ndarray | None = None  # the signed family on the pair, once modeled
-        self.robust = self.points.copy()  # the robust positions of the last frame
 
     def _inverse_gradients(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Which points have a usable deformation gradient at ``positions`` (N, 2), and its
@@ -381,42 +293,26 @@ class DenseRefiner:
         sane = np.all(np.isfinite(grad), axis=(1, 2)) & (np.abs(np.linalg.det(grad)) > 0.1)
         return sane, np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
 
-    def signed_snr(self, a: np.ndarray, image: np.ndarray, certainty: np.ndarray,
-                   noise_sigma: float) -> float:
-        """Median SNR of the signed family ``a k / 2`` fitted beside the tags at the last results.
+    def hand_off(
+        self, nominal: np.ndarray, a: np.ndarray, image: np.ndarray, certainty: np.ndarray,
+        positions: np.ndarray,
+    ) -> None:
+        """Continue on another family of the tag lattice from the current frame on.
 
-        The weaker component's amplitude over the noise amplitude of a fitted
-        component (:meth:`LocalTagFit.noise_amplitude`) of image noise of std
-        ``noise_sigma``: about 1 where the family is absent (saturation tags,
-        CSPAMM), whatever the tags' own strength (the fit separates the families,
-        unlike a filter bank).
+        The new family's ED wave vectors are ``nominal = a k / 2`` (2, 2) of the
+        current ones (:func:`~sdm_logic.tagging.lattice.signed_family`); the
+        points' targets follow from their ED targets, with the sign resolved by
+        the new family's phases fitted at ``positions`` (N, 2) in ``image``.
         """
-        x = self.robust + self.offset
-        probe = LocalTagFit(self.fit.sigma, lattice_harmonics(a))
-        amp = probe.components(image, certainty, x, self.k)[1]
-        rows = _rows_of(probe.harmonics, np.asarray(a, float) / 2) + 2
-        snr = amp[:, rows].min(axis=1) / probe.noise_amplitude(certainty, x, noise_sigma)
-        return float(np.median(snr[self.ok]))
-
-    def model_signed(self, a: np.ndarray) -> None:
-        """Fit the signed family ``a k / 2`` beside the tag pair from now on.
-
-        Fading magnitude SPAMM grows the signed pattern's components, 45 degrees
-        off the tags; left out of the local model they bias the fitted tag
-        phases (by up to their amplitude over the tags' once ``f`` nears 0.8).
-        """
-        self.fit.harmonics = lattice_harmonics(a)
-        self.signed = np.asarray(a, float) / 2
-
-    def reanchor(self, robust: np.ndarray) -> None:
-        """Take ``robust`` (N, 2) as the last frame's robust positions, keeping the results.
-
-        The robust field changes its tag family at a hand-off, and with it its
-        bias: the corrections are re-expressed against the new field so the
-        next frame starts where this one ended.
-        """
-        self.offset = self.robust + self.offset - robust
-        self.robust = np.array(robust, float)
+        old_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
+        self.nominal = np.asarray(nominal, float)
+        sane, inv = self._inverse_gradients(positions)
+        self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))
+        self.k = self.k0 @ inv
+        measured, _, support = self.fit(image, certainty, positions, self.k)
+        self.target = signed_targets(self.target, a, measured)
+        self.ok = self.ok & support & sane
+        self.max_jump *= float(np.mean(2 * np.pi / np.hypot(*self.nominal.T))) / old_spacing
 
     def step(
         self, image: np.ndarray, certainty: np.ndarray, robust: np.ndarray
@@ -432,24 +328,8 @@ class DenseRefiner:
         dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)
         dk = np.where(sane[:, None, None, None], dk, 0.0)
         x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,
-                               dk=dk, signed=self.signed)
+                               dk=dk)
         good = self.ok & (res < self.tol) & (np.hypot(*(x - robust).T) <= self.max_jump)
-        self.robust = robust.copy()
         self.k = np.where(good[:, None, None], k, self.k)
-        self.offset = np.where(good[:, None], x - robust, self._neighbor_offset(x - robust, good))
+        self.offset = np.where(good[:, None], x - robust, self.offset)
         return np.where(good[:, None], x, robust), np.where(good, res, np.inf)
-
-    def _neighbor_offset(self, offset: np.ndarray, good: np.ndarray) -> np.ndarray:
-        """Median correction (N, 2) over each point's accepted neighbors (its last one: none).
-
-        The correction of the robust field is smooth in the wall, so a rejected
-        point starts the next frame from its neighbors' rather than from a stale one.
-        """
-        use = self.use & good[self.nbr]
-        vals = np.where(use[..., None], offset[self.nbr], np.inf)
-        vals.sort(axis=1)
-        count = use.sum(axis=1)
-        rows = np.arange(len(vals))
-        lo, hi = np.clip((count - 1) // 2, 0, None), np.clip(count // 2, 0, None)
-        med = 0.5 * (vals[rows, lo] + vals[rows, hi])
-        return np.where((count > 0)[:, None], med, self.offset)

@@ -43,6 +43,7 @@ _NEIGHBORS = 12
 _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
 _HANDOFF_CHECK = 0.9  # look for the signed SPAMM family every frame below this x ED tag SNR
 _HANDOFF_SNR = 6.0  # least tag SNR of the signed family at the hand-off
+_HANDOFF_RATIO = 1.0  # ... and at least the tag family's SNR
 DENSE_STEP_TAGS = 3 / 7
 """``dense_spacing="auto"`` of :func:`track_plane`, tag spacings (0.3 mm at 0.7 mm mouse tags)."""
 
@@ -319,16 +320,7 @@ class _PlaneTracker:
         field = PhaseField(filt(self.frames[t], cert))
         noise = filt.noise_amplitude(noise_sigma(self.frames[t]), cert)
         snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
-        if self.refiner is not None and self.refiner.signed is None:
-            # magnitude SPAMM (not saturation tags, not CSPAMM): the signed family is in the image
-            if self.refiner.signed_snr(a, self.frames[t], _certainty(xd[t], cm.shape, _REACH),
-                                       noise_sigma(self.frames[t])) < opt.min_tag_snr:
-                return
-            self.refiner.model_signed(a)
-        # a phase locates a point to noise / (SNR |k|): the signed family must make up for its
-        # lower frequency before it locates points at least as well as the tag family
-        ratio = float(np.mean(np.hypot(*self.k.T)) / np.mean(np.hypot(*k.T)))
-        if not (snr >= _HANDOFF_SNR and snr >= ratio * self.snr_dense[-1]):
+        if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
         self.handoff, self.k, self.filt = t, k, filt
         self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
@@ -336,24 +328,9 @@ class _PlaneTracker:
         self.tgt_d = signed_targets(self.tgt_d, a, field.sample(xd[t])[0])
         self.tgt_c = signed_targets(self.tgt_c, a, field.sample(self.xc[t, :n_tag])[0])
         self.amp_ref = np.median(field.sample(self.xc[t, :n_tag])[2], axis=0)
-        self._reanchor(field, t)
-
-    def _reanchor(self, field: PhaseField, t: int) -> None:
-        """Place frame ``t``'s robust positions on the new family's ``field``.
-
-        The frame's dense pixels and control points are searched again on the
-        signed family, so the next frame's prediction (and the refiner's
-        corrections) continue from positions of the family then tracked.
-        """
-        k, sp, xd, n_tag = self.k, self.spacing, self.xd, self.n_tag
-        moved = _dense_step(field, xd[t], self.dense, self.tgt_d, self.nbr_d, k, sp) - xd[t]
-        xd[t] += moved
-        if t >= 2:
-            xd[t - 1] += moved  # the velocity of the prediction is kept
-        prior = self.ctrl + np.median((xd[t] - self.dense)[self.nbr_c], axis=1)
-        x = _control_step(field, self.tgt_c, prior, self.xc[t, :n_tag], k, sp)[0]
         if self.refiner is not None:
-            self.refiner.reanchor(np.concatenate([x, xd[t, self.sel]]))
+            self.refiner.hand_off(k, a, self.frames[t], _certainty(xd[t], cm.shape, _REACH),
+                                  self.xc[t])
 
     def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
         """Noise amplitude of the Gabor responses of frame ``t``: a map under a certainty."""
