@@ -37,7 +37,7 @@ def true_wavevectors(ph, n: int, ij: np.ndarray, frame: int, like: np.ndarray) -
     ``K = dphi/dX F^-1 dX/dij`` of the tag sets, or of the signed family
     ``(K_1 +- K_2) / 2`` after a hand-off: per row the one closest in direction
     to ``like`` (N, 2, 2) (the refiner's), with its sign; ``like`` where the pixel
-    shows no material.
+    shows no material or its two rows match one set.
     """
     geo, tag = ph._plane(n, grid=True)
     X = ph.motion.inverse(geo.index_to_physical(ij), frame)
@@ -52,6 +52,7 @@ def true_wavevectors(ph, n: int, ij: np.ndarray, frame: int, like: np.ndarray) -
         dots = np.einsum("nc,nkc->nk", like[:, d], K)
         best = np.argmax(np.abs(dots) / np.linalg.norm(K, axis=2), axis=1)
         out[:, d] = K[rows, best] * np.sign(dots[rows, best])[:, None]
+    bad |= np.abs(np.linalg.det(out)) < 0.1 * np.abs(np.linalg.det(like))  # one set matched twice
     out[bad] = like[bad]
     return out
 
