@@ -25,14 +25,12 @@ Run: ``python benchmarks/bench_es_error.py [--seed N] [--set NAME=VALUE ...]``.
 
 from __future__ import annotations
 
-import argparse
-import json
-
 import numpy as np
+from phantom_args import analyzed_phantom
 
 from sdm_logic.demo import score, truth_curves
-from sdm_logic.phantom import Phantom, PhantomParameters, simulate
-from sdm_logic.pipeline import AnalysisResult, compare_methods, control_observations
+from sdm_logic.phantom import Phantom
+from sdm_logic.pipeline import AnalysisResult, control_observations
 from sdm_logic.solver import SparseDeformableModel
 from sdm_logic.tagging.tracks import DENSE, INTERSECTION, TAG_LINE
 
@@ -120,15 +118,7 @@ def refit(result: AnalysisResult, targets: np.ndarray, lam: float | None = None)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
-                    help="phantom parameters (e.g. la_tags=stripe)")
-    args = ap.parse_args()
-    changes = {k: json.loads(v) if v[:1].isdigit() or v[:1] in "-[" else v
-               for k, v in (w.split("=", 1) for w in args.set)}
-    phantom = simulate(PhantomParameters(**changes), seed=args.seed)
-    result = compare_methods(phantom.study, methods=("l1l2",))["l1l2"]
+    phantom, result = analyzed_phantom(__doc__.splitlines()[0], "la_tags=stripe")
     s = score(phantom, result, truth_curves(phantom, result))
     print(f"SDM-L1+L2 ES median error {s['es_median_error_mm']:.4f} mm, all-frame mean "
           f"{s['mean_error_mm']:.4f} mm")

@@ -19,14 +19,12 @@ parameters, e.g. ``la_tags=stripe sa_tag_angle_deg=45``).
 
 from __future__ import annotations
 
-import argparse
-import json
-
 import numpy as np
+from phantom_args import analyzed_phantom
 
 from sdm_logic.demo import score, truth_curves
-from sdm_logic.phantom import Phantom, PhantomParameters, simulate
-from sdm_logic.pipeline import AnalysisResult, compare_methods
+from sdm_logic.phantom import Phantom
+from sdm_logic.pipeline import AnalysisResult
 from sdm_logic.strain import compute, curves
 from sdm_logic.tagging.tracks import DENSE, INTERSECTION, TAG_LINE
 
@@ -89,15 +87,8 @@ def track_layers(phantom: Phantom, result: AnalysisResult) -> dict[str, dict[str
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
-                    help="phantom parameters (e.g. la_tags=stripe sa_tag_angle_deg=45)")
-    args = ap.parse_args()
-    changes = {k: json.loads(v) if v[:1].isdigit() or v[:1] in "-[" else v
-               for k, v in (w.split("=", 1) for w in args.set)}
-    phantom = simulate(PhantomParameters(**changes), seed=args.seed)
-    result = compare_methods(phantom.study, methods=("l1l2",))["l1l2"]
+    phantom, result = analyzed_phantom(__doc__.splitlines()[0],
+                                       "la_tags=stripe sa_tag_angle_deg=45")
     truth = truth_curves(phantom, result)
     s = score(phantom, result, truth)
     mid = truth.labels.index("mid")
