@@ -20,9 +20,12 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from .harp import dilate
+from .refine import MAX_JUMP_TAGS
+
 __all__ = ["CAVITY_REACH_TAGS", "complete_to_cavity"]
 
-CAVITY_REACH_TAGS = 0.3
+CAVITY_REACH_TAGS = MAX_JUMP_TAGS
 """Farthest pixel from the tracked myocardium that may be added, tag spacings (the
 largest correction the local tag fits accept, ``DenseRefiner``'s ``max_jump``)."""
 _CONTRAST = 6.0  # least |blood - myocardium| level difference, low-passed noise sigmas
@@ -62,24 +65,28 @@ def complete_to_cavity(
     hole = ndimage.binary_fill_holes(myo) & ~myo
     if not hole.any():
         return certainty
-    sigma = 0.5 * spacing  # the tag fundamental is attenuated to exp(-pi^2 / 2) < 1 %
     img = np.asarray(image, float)
-    low = ndimage.gaussian_filter(img, sigma, mode="nearest")
     dist = ndimage.distance_transform_edt(~myo)
     reach = CAVITY_REACH_TAGS * spacing
     core = hole & (dist > 2 * reach)  # blood however far the tracked wall lags
     if core.sum() < np.pi * reach**2:  # too little blood to compare with
         return certainty
     # the myocardium's level beside the cavity: its mean over one tag period of wall
-    wall = myo & (ndimage.distance_transform_edt(~hole) <= spacing)
+    wall = myo & dilate(hole, spacing)
     b, m = float(np.mean(img[core])), float(np.mean(img[wall]))
+    sigma = 0.5 * spacing  # the tag fundamental is attenuated to exp(-pi^2 / 2) < 1 %
     if abs(b - m) < _CONTRAST * noise / (2 * np.sqrt(np.pi) * sigma):
         return certainty
-    return np.maximum(certainty, _myocardium_fraction(img, low, hole, dist, b, m, spacing))
+    near = hole & (dist <= reach)
+    return np.maximum(certainty, _myocardium_fraction(img, sigma, hole, near, b, m))
 
 
-def _myocardium_fraction(image, low, hole, dist, blood, myo, spacing) -> np.ndarray:
-    """Fraction (rows, cols) of each pixel near the tracked myocardium on its side of the edge.
+def _myocardium_fraction(image, sigma, hole, near, blood, myo) -> np.ndarray:
+    """Fraction (rows, cols) of each pixel of ``near`` on the myocardium side of the edge.
+
+    ``sigma`` is the low-pass (pixels), ``hole`` the cavity the tracked myocardium
+    encloses, ``near`` its pixels within reach of it, ``blood`` and ``myo`` the two
+    mean levels.
 
     The edge is the half-way level between the blood and myocardium means of the
     low-passed image, with its sub-pixel distance from a pixel center
@@ -87,10 +94,10 @@ def _myocardium_fraction(image, low, hole, dist, blood, myo, spacing) -> np.ndar
     half-way contour of a blurred disk of radius ``R`` lies that far inside the
     disk; ``R`` from the area of the blood pool).
     """
-    sigma = 0.5 * spacing
     side = np.sign(blood - myo)
+    low = ndimage.gaussian_filter(image, sigma, mode="nearest")
     slope = ndimage.gaussian_gradient_magnitude(image, sigma, mode="nearest")
     into_blood = side * (low - 0.5 * (blood + myo)) / np.maximum(slope, 1e-12 * abs(blood - myo))
     radius = np.sqrt(max(np.count_nonzero(hole & (into_blood > 0)), 1) / np.pi)
     fraction = np.clip(0.5 - into_blood - sigma**2 / (2 * radius), 0.0, 1.0)
-    return np.where(hole & (dist <= CAVITY_REACH_TAGS * spacing), fraction, 0.0)
+    return np.where(near, fraction, 0.0)

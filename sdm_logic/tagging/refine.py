@@ -31,9 +31,12 @@ from scipy.spatial import cKDTree
 from .harp import limit_steps
 from .lattice import signed_targets, wrap
 
-__all__ = ["DenseRefiner", "LocalTagFit", "dense_grid", "local_gradients", "refine_points"]
+__all__ = ["MAX_JUMP_TAGS", "DenseRefiner", "LocalTagFit", "dense_grid", "local_gradients",
+           "refine_points"]
 
 _MIN_SUPPORT = 0.35  # fraction of the full window's weight a fit needs
+MAX_JUMP_TAGS = 0.3
+"""Default ``max_jump`` of :class:`DenseRefiner`: a point's largest correction, tag spacings."""
 _RIDGE = 1e-6  # relative to the mean diagonal of the normal matrix
 
 
@@ -87,7 +90,7 @@ class LocalTagFit:
         k : ndarray of shape (N, 2, 2)
             Local wave vectors (row n for tag direction n), rad/pixel.
         dk : ndarray of shape (N, 2, 2, 2), optional
-            Their spatial derivatives ``d k[n, a] / d x_b`` (symmetrised: the
+            Their spatial derivatives ``d k[n, a] / d x_b`` (symmetrized: the
             phase Hessians), rad/pixel^2; the model phase is then
             ``k_n . d + d^T H_n d / 2``.
 
@@ -265,7 +268,7 @@ class DenseRefiner:
     """
 
     def __init__(self, sigma, nominal, image, certainty, points, *, radius=1.0,
-                 max_jump=0.3, tol=0.35) -> None:
+                 max_jump=MAX_JUMP_TAGS, tol=0.35) -> None:
         self.tol = float(tol)
         self.fit = LocalTagFit(sigma)
         self.nominal = np.asarray(nominal, float)

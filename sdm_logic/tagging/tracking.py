@@ -182,6 +182,7 @@ class _PlaneTracker:
         self.cm = cm
         self.filt = self._filter(k)
         self.frames = imgs[:, crop[0], crop[1]]
+        self.sigma = [noise_sigma(frame) for frame in self.frames]  # image noise per frame
         self.dense = np.argwhere(cm)[:, ::-1].astype(float)
         self.handoff: int | None = None  # frame from which the signed family is tracked
         self._setup_ed()
@@ -319,7 +320,7 @@ class _PlaneTracker:
         filt = self._filter(k)
         cert = _certainty(xd[t], cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
         field = PhaseField(filt(self.frames[t], cert))
-        noise = filt.noise_amplitude(noise_sigma(self.frames[t]), cert)
+        noise = filt.noise_amplitude(self.sigma[t], cert)
         snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
         if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
@@ -335,13 +336,12 @@ class _PlaneTracker:
     def _fit_certainty(self, t: int) -> np.ndarray:
         """Myocardium weights (rows, cols) of the local tag fits in frame ``t``: the tracked
         pixels, completed up to the blood pool's edge (:mod:`.cavity`)."""
-        frame = self.frames[t]
-        return complete_to_cavity(frame, _certainty(self.xd[t], self.cm.shape, _REACH),
-                                  self.spacing, noise_sigma(frame))
+        return complete_to_cavity(self.frames[t], _certainty(self.xd[t], self.cm.shape, _REACH),
+                                  self.spacing, self.sigma[t])
 
     def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
         """Noise amplitude of the Gabor responses of frame ``t``: a map under a certainty."""
-        return self.filt.noise_amplitude(noise_sigma(self.frames[t]), certainty)
+        return self.filt.noise_amplitude(self.sigma[t], certainty)
 
     # ------------------------------------------------------------ assembly
     def tracks(self, plane_index: int) -> ControlTracks:
@@ -443,9 +443,11 @@ def track_plane(
     least-squares fits of the grid-tag model (:mod:`~sdm_logic.tagging.refine`),
     which, unlike the Gabor phase, are not biased where the myocardium
     truncates the window: they keep the transmural gradient of the motion (wall
-    thickening).  A refined point more than 0.3 tag spacings from the dense
-    field, without enough myocardium in its window or without a phase match is
-    flagged invalid.  Stripe planes use the dense field itself.
+    thickening).  Their myocardium weights are the tracked pixels completed up
+    to the blood pool's edge (:mod:`~sdm_logic.tagging.cavity`).  A refined
+    point more than :data:`~sdm_logic.tagging.refine.MAX_JUMP_TAGS` tag spacings
+    from the dense field, without enough myocardium in its window or without a
+    phase match is flagged invalid.  Stripe planes use the dense field itself.
 
     Magnitude 1-1 SPAMM loses its energy at the tag frequency as the tags fade
     (``|f cos a cos b + 1 - f|`` stops crossing zero at ``f = 1/2``); the tracker
