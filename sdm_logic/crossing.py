@@ -16,12 +16,13 @@ given a fit that estimates ``x`` and ``F``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from .imageio import CineStudy
+from .imageio import PlaneGeometry
 from .model import MeshlessModel
 from .strain.gradient import deformation_gradients
-from .tagging import ControlTracks
 
 __all__ = ["material_targets"]
 
@@ -29,9 +30,8 @@ _MIN_ALONG = 0.5  # least N . F N: the tag line must still cross the plane steep
 
 
 def material_targets(
-    study: CineStudy,
-    tracks: ControlTracks,
-    used: np.ndarray,
+    geometries: Sequence[PlaneGeometry],
+    plane: np.ndarray,
     model: MeshlessModel,
     targets: np.ndarray,
     positions: np.ndarray,
@@ -40,16 +40,15 @@ def material_targets(
 
     Parameters
     ----------
-    study : CineStudy
-        The planes (their normals ``N``).
-    tracks : ControlTracks
-        All tracks; ``tracks.plane`` gives each one's plane.
-    used : ndarray of shape (m_all,), bool
-        Tracks in the model, in the order of ``model.control_idx``.
+    geometries : sequence of PlaneGeometry
+        The study's planes (their normals ``N``).
+    plane : ndarray of shape (m,), int
+        Plane of each control point's track, indexing ``geometries``, in the
+        order of ``model.control_idx``.
     model : MeshlessModel
         The ED model (points, neighbor graph, control rows).
     targets : ndarray of shape (F, m, 3)
-        Tracked positions of the used tracks, mm (NaN: not observed).
+        Tracked positions of the control points, mm (NaN: not observed).
     positions : ndarray of shape (F, n, 3)
         A fit of the model points to ``targets``, mm: the through-plane motion
         and deformation gradients the correction needs.
@@ -59,15 +58,14 @@ def material_targets(
     targets : ndarray of shape (F, m, 3)
         ``targets`` minus each point's in-plane offset of its crossing (module
         docstring); unchanged where the deformed tag line is no longer steep
-        (``N . F N < 0.5``) or the gradient is undefined.
+        (``N . F N < 0.5``).
     """
     idx = model.control_idx
     grads = deformation_gradients(model.points, positions, model.graph)[:, idx]
-    normals = np.stack([study.planes[p].geometry.normal for p in tracks.plane[used]])
+    normals = np.stack([g.normal for g in geometries])[plane]
     g = np.einsum("fmab,mb->fma", grads, normals)  # F N
     along = np.einsum("fma,ma->fm", g, normals)
     through = np.einsum("fma,ma->fm", positions[:, idx] - model.points[idx], normals)
-    steep = np.isfinite(along) & (along > _MIN_ALONG)
-    s = np.where(steep, -through / np.where(steep, along, 1.0), 0.0)
-    offset = s[..., None] * (g - along[..., None] * normals)
-    return targets - np.where(steep[..., None], offset, 0.0)
+    steep = along > _MIN_ALONG
+    s = np.where(steep, -through / np.where(steep, along, 1.0), 0.0)  # 0: left alone
+    return targets - s[..., None] * (g - along[..., None] * normals)

@@ -73,7 +73,7 @@ class SDMParameters:
     group : bool, default False
         Reject a control point's error as a whole (group sparsity).
     neighbors : int, default 12
-        k of the symmetrised k-NN neighbor graph of the model.
+        k of the symmetrized k-NN neighbor graph of the model.
     spacing : float or None, default None
         Model point spacing, mm; None = chosen from the image resolution.
     reference_frame : int, default 0
@@ -358,7 +358,8 @@ def _fit(
     first = fit(targets)
     if not study.la_planes:
         return first
-    moved = material_targets(study, tracks, used, model, targets, first.positions)
+    geometries = [p.geometry for p in study.planes]
+    moved = material_targets(geometries, tracks.plane[used], model, targets, first.positions)
     return fit(moved, start=first)
 
 
@@ -376,7 +377,9 @@ def compare_methods(
     dict of method name to AnalysisResult
     """
     params = params or SDMParameters()
-    with limited_blas():  # parallel by planes: BLAS threads would only compete with them
+    # one BLAS thread for the whole analysis: busy-waiting BLAS threads slowed the CPD surface
+    # fit 5x under load, and the results do not depend on the caller's thread settings
+    with limited_blas():
         return _compare_methods(study, params, methods, progress)
 
 

@@ -310,7 +310,7 @@ def explained_losses(
     crossing = np.abs(normal @ normal.T) < OBSERVING_COSINE
     lim = thresholds or QualityThresholds()
     for p in np.unique(plane[out.any(axis=0)]):
-        seen = crossing[p, plane] & (np.abs((ed_positions - origin[p]) @ normal[p]) <= half[p])
+        seen = crossing[p, plane] & (np.abs(geometries[p].distance(ed_positions)) <= half[p])
         out[:, plane == p] &= _good_frames(valid[:, seen], gross[:, seen], lim)[:, None]
     return out
 

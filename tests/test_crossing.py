@@ -41,7 +41,8 @@ def _lattice_case(a: float, b: float, stretch: float, dz: float):
 def test_crossings_move_to_the_material_points(a, b, stretch, dz):
     study, tracks, model, seen, positions, material = _lattice_case(a, b, stretch, dz)
     used = np.ones(len(model.control_idx), bool)
-    out = material_targets(study, tracks, used, model, seen, positions)
+    out = material_targets([p.geometry for p in study.planes], tracks.plane[used], model, seen,
+                           positions)
     np.testing.assert_allclose(out[..., :2], material[..., :2], atol=1e-9)
     if a or b:  # the crossing itself is off the material point by s (a, b)
         assert np.abs(seen[1, :, :2] - material[1, :, :2]).max() > 0.02
@@ -50,5 +51,6 @@ def test_crossings_move_to_the_material_points(a, b, stretch, dz):
 def test_a_tag_line_lying_in_the_plane_is_left_alone():
     study, tracks, model, seen, positions, _ = _lattice_case(0.5, 0.0, 0.3, 0.4)
     used = np.ones(len(model.control_idx), bool)
-    out = material_targets(study, tracks, used, model, seen, positions)
+    out = material_targets([p.geometry for p in study.planes], tracks.plane[used], model, seen,
+                           positions)
     np.testing.assert_array_equal(out, seen)
