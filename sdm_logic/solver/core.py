@@ -78,7 +78,7 @@ class SparseDeformableModel:
     points : ndarray of shape (n, 3)
         Reference (undeformed) positions, mm.
     neighbors : int, default 12
-        ``k`` of the symmetrised k-NN neighborhoods (ignored with ``graph``
+        ``k`` of the symmetrized k-NN neighborhoods (ignored with ``graph``
         or ``radius``).
     radius : float, optional
         Radius neighborhoods instead of k-NN, mm.
@@ -242,7 +242,7 @@ class SparseDeformableModel:
         if method == "l1l2":
             g = check_nonnegative(gamma, "gamma", unit="mm", optional=True)
             g = self.default_gamma() if g is None else g
-        x0 = None if start is None else _start_vector(system, start, method, Y.shape)
+        x0 = None if start is None else _start_vector(system, start, method, Y.shape[1])
         with limited_blas():
             if method == "ldm":
                 missing = np.broadcast_to(weight == 0, Y.shape)
@@ -305,11 +305,9 @@ class SparseDeformableModel:
         gamma: float,
     ) -> Fit:
         positions = self.points + system.displacements(sol.S)
-        m, k = system.mask.shape
 
         def unflatten(a: np.ndarray) -> np.ndarray:
-            out = np.zeros((a.shape[1], m, k))
-            out[:, system.mask] = a.T
+            out = _slots(system, a)
             return out[0] if single else out
 
         return Fit(
@@ -362,28 +360,42 @@ class SparseDeformableModel:
 
 
 def _dense_pays(method: str, n_rhs: int, m: int) -> bool | None:
-    """Whether forming the dense responses (``m`` solve columns) beats solving per iteration.
+    """Whether forming the dense response ``G_c`` beats solving per iteration.
 
-    Iterating with solves costs ``3 n_rhs`` columns per iteration; typical
-    iteration counts are 1 (ldm), 30 (l1l2) and 150 (l1).  ``None`` leaves the
-    decision to the memory budget.
+    ``G_c`` costs about ``m`` solve columns (an upper bound: its forward sweep,
+    :meth:`~sdm_logic.solver.multifrontal.NestedDissectionCholesky.inverse_gram`,
+    takes about a tenth of that); iterating with solves costs ``3 n_rhs``
+    columns per iteration; typical iteration counts are 1 (ldm), 30 (l1l2)
+    and 150 (l1).  ``None`` leaves the decision to the memory budget.
     """
     iterations = {"ldm": 1, "l1l2": 30, "l1": 150}.get(method, 30)
     return None if 3 * n_rhs * iterations >= m else False
 
 
-def _start_vector(system: NormalSystem, start: Fit, method: str, shape) -> np.ndarray:
+def _slots(system: NormalSystem, a: np.ndarray) -> np.ndarray:
+    """Observation-space values (q, r) as per-point slots (r, m, k), zero where unobserved."""
+    out = np.zeros((a.shape[1], *system.mask.shape))
+    out[:, system.mask] = a.T
+    return out
+
+
+def _entries(system: NormalSystem, values: np.ndarray) -> np.ndarray:
+    """Per-point slots (r, m, k) as observation-space values (q, r): :func:`_slots` inverted."""
+    return np.ascontiguousarray(values[:, system.mask].T)
+
+
+def _start_vector(system: NormalSystem, start: Fit, method: str, n_frames: int) -> np.ndarray:
     """First iterate (q, r) from a previous fit: its sparse errors, or residuals for ``l1``."""
     if not isinstance(start, Fit):
         raise ParameterError(f"start must be a Fit, got {type(start).__name__}")
     values = np.asarray(start.residuals if method == "l1" else start.outliers, float)
     values = values[None] if values.ndim == 2 else values
-    if values.shape[:2] != (shape[1], system.m) or values.shape[2] != system.mask.shape[1]:
+    if values.shape != (n_frames, *system.mask.shape):
         raise InputError(
             f"start was fitted to {values.shape[0]} frames of {values.shape[1]} control points, "
-            f"not {shape[1]} of {system.m}: pass a fit on the same system and frames"
+            f"not {n_frames} of {system.m}: pass a fit on the same system and frames"
         )
-    return np.ascontiguousarray(values[:, system.mask].T)
+    return _entries(system, values)
 
 
 def _data_weight(system: NormalSystem, method: str, lam: float | None) -> float:

@@ -140,10 +140,10 @@ class NormalSystem:
     ridge : float
         Ridge relative to the mean diagonal of the normal matrix.
     dense : bool, optional
-        Form the dense responses (default: when they fit in ``DENSE_BYTES``).
+        Form the dense response ``G_c`` (default: when it fits in ``DENSE_BYTES``).
     progress : callable, optional
         ``progress(fraction)`` during the factorization (to 0.5), the dense
-        responses (to 0.9) and between the later dense steps, at most every
+        response (to 0.9) and between the later dense steps, at most every
         0.25 s; an exception it raises (a cancellation) aborts.
     """
 
@@ -329,17 +329,18 @@ class NormalSystem:
 
     def displacements(self, S: np.ndarray) -> np.ndarray:
         """Displacements of all points, (r, n, 3), mm, for ``S`` of shape (q, r)."""
-        u, _ = self._full_targets(S)
-        r = S.shape[1]
-        X = self.D @ self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))
-        return np.moveaxis(X.reshape(self.n, 3, r), 2, 0)
+        X = self.D @ self._transform_columns(S)
+        return np.moveaxis(X.reshape(self.n, 3, S.shape[1]), 2, 0)
 
     def transforms(self, S: np.ndarray) -> np.ndarray:
         """Displacement transforms ``T - T_id`` in normalized coordinates, (r, 4n, 3)."""
+        t = self._transform_columns(S)
+        return np.moveaxis(t.reshape(4 * self.n, 3, S.shape[1]), 2, 0)
+
+    def _transform_columns(self, S: np.ndarray) -> np.ndarray:
+        """The fitted transforms (4n, 3r) of observed displacement vectors ``S`` (q, r)."""
         u, _ = self._full_targets(S)
-        r = S.shape[1]
-        t = self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * r)))
-        return np.moveaxis(t.reshape(4 * self.n, 3, r), 2, 0)
+        return self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * S.shape[1])))
 
     def quadratic_min(self, S: np.ndarray, P: np.ndarray) -> np.ndarray:
         """``min_t ||K t||^2 + lam ||B^T D_c t - s||^2 + rho ||t||^2`` per column, (r,).
