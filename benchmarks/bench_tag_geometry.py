@@ -21,6 +21,8 @@ import argparse
 import json
 import time
 
+from phantom_args import parse_sets
+
 from sdm_logic.demo import score, truth_curves
 from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.pipeline import compare_methods
@@ -77,8 +79,7 @@ def main() -> None:
     ap.add_argument("--set", nargs="+", default=[], metavar="NAME=VALUE",
                     help="phantom parameters changed in every variant (e.g. tag_fading=1.5)")
     args = ap.parse_args()
-    extra = {k: json.loads(v) if v[:1].isdigit() or v[:1] in "-[" else v
-             for k, v in (w.split("=", 1) for w in args.set)}
+    extra = parse_sets(args.set)
     rows = []
     for name in args.variants:
         row = run_variant(name, VARIANTS[name] | extra, args.seed)

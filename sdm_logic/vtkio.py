@@ -272,9 +272,7 @@ def write_series(
         The ``{name}.pvd`` file.
     """
     out = Path(out_dir)
-    times = np.asarray(frame_times, dtype=float)
-    if times.shape != (len(datasets),):
-        raise InputError(f"frame_times must have shape ({len(datasets)},), got {times.shape}")
+    times = check_shape(np.asarray(frame_times, dtype=float), (len(datasets),), "frame_times")
     if not out.is_dir():
         raise OutputError(f"output folder {out} does not exist; create it first")
     root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
