@@ -106,7 +106,7 @@ def build_graph(
     points : ndarray of shape (n, 3)
         Point positions, mm.
     neighbors : int, default 12
-        ``k`` of the k-nearest-neighbor graph, symmetrised (an edge exists when
+        ``k`` of the k-nearest-neighbor graph, symmetrized (an edge exists when
         either end point has the other among its ``k`` nearest).  Ignored when
         ``radius`` is given.
     radius : float, optional

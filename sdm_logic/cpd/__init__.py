@@ -23,7 +23,7 @@ Gaussian is wide and switches to the pairs within a KD-tree cut-off once it is
 narrow (``_em._Problem.estep``), so this module is meant for point sets of a few
 thousand points.  The non-rigid variant can
 use a low-rank approximation of the Gaussian kernel, computed by a seeded
-randomised eigendecomposition.
+randomized eigendecomposition.
 
 References
 ----------

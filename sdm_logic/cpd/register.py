@@ -134,7 +134,7 @@ def register_affine(
 def _low_rank_kernel(
     G: np.ndarray, rank: int, seed: int, checkpoint: Callable[[], None]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Leading eigenpairs ``(Q (M, k), lam (k,))`` of a PSD kernel matrix, randomised.
+    """Leading eigenpairs ``(Q (M, k), lam (k,))`` of a PSD kernel matrix, randomized.
 
     Range finder with two power iterations (Halko, Martinsson and Tropp 2011,
     Alg. 4.4), seeded by ``seed``; ``checkpoint()`` runs after each product with ``G``.
@@ -195,7 +195,7 @@ def register_nonrigid(
         Use the ``rank`` leading eigenvectors of the kernel matrix (fast, Sec. 5
         of [1]_); default: the exact kernel (an ``(M, M)`` solve per iteration).
     seed : int, default 0
-        Seed of the randomised eigendecomposition (``rank`` given).
+        Seed of the randomized eigendecomposition (``rank`` given).
     tol : float, default 1e-6
         Convergence test on the relative change of the EM objective.
     callback : callable, optional

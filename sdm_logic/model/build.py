@@ -139,7 +139,7 @@ def build_model(
     rank : int, default 120
         Rank of the low-rank CPD kernel.
     seed : int, default 0
-        Seed of the randomised kernel eigendecomposition.
+        Seed of the randomized kernel eigendecomposition.
     template : LVTemplate, optional
         Template shape; default :class:`LVTemplate()`.
     progress : callable, optional

@@ -117,7 +117,7 @@ def fit_surfaces(
     rank : int
         Rank of the low-rank kernel approximation.
     seed : int
-        Seed of the randomised eigendecomposition.
+        Seed of the randomized eigendecomposition.
     data_spacing : float
         Contour points are thinned to about one per cube of this side, mm.
     fit_subdivisions, out_subdivisions : int
