@@ -61,6 +61,10 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     # 3 slices 3.3 mm apart, 0.4 mm above the base to 0.2 mm below the epicardial apex
     "mouse 3 SA base+0.4..apex-0.2": ("mouse", {"n_sa": 3, "sa_spacing": 3.3,
                                                 "sa_base_offset": -0.4}),
+    # the clinical 3-slice protocol: basal, mid and apical slices at 1/5, 1/2 and 4/5 of the
+    # base-to-epicardial-apex length (6 mm)
+    "mouse 3 SA basal/mid/apical": ("mouse", {"n_sa": 3, "sa_spacing": 1.8,
+                                              "sa_base_offset": 1.2}),
     "human": ("human", {}),
     "human LA stripes": ("human", {"la_tags": "stripe"}),
     "human SA-only": ("human", {"la_angles_deg": ()}),
