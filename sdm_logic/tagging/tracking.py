@@ -86,6 +86,25 @@ def _certainty(points: np.ndarray, shape, reach: float, erode: float = 0.0) -> n
     return occ.astype(float)
 
 
+def _spread_along(points: np.ndarray, moved: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Tracked stripe-plane pixels (N, 2) and copies of them shifted along the stripes.
+
+    Stripes observe only the motion along their ``normal`` (2,), pixels^-1 (any
+    length), so the pixels tracked on them keep their ED position along the
+    stripes while the wall moves there too (wall thickening and inward motion
+    in a long-axis view).  The copies cover that unobserved motion: shifts of
+    up to the median motion the points made across the stripes (``moved``
+    (N, 2), pixels: their displacements), the scale of the motion of the plane,
+    in steps of half a pixel (gap-free under ``_REACH``).  Returns (M, 2).
+    """
+    across = normal / np.linalg.norm(normal)
+    along = np.array([-across[1], across[0]])
+    reach = float(np.median(np.abs(moved @ across)))
+    shifts = np.arange(0.5, reach + 0.25, 0.5)
+    offsets = np.concatenate([[0.0], shifts, -shifts])
+    return (points[None] + offsets[:, None, None] * along).reshape(-1, 2)
+
+
 def _masked_median(values: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Median over axis 1 of ``values`` (N, K, 2) where ``ok`` (N, K); NaN where none."""
     v = np.where(ok[..., None], values, np.inf)
@@ -200,7 +219,7 @@ class _PlaneTracker:
     def _setup_ed(self) -> None:
         """ED tag points, dense grid, targets, neighbors, refiner and frame-0 state."""
         opt, dense, cm, k = self.opt, self.dense, self.cm, self.k
-        ed_cert = _certainty(dense, cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
+        ed_cert = self._moving_certainty(dense) if opt.masked else None
         field = PhaseField(self.filt(self.frames[0], ed_cert))
         self.maps = [field.pm]
         ctrl, kind, direc = _ed_points(field, cm, k, opt.tag_lines)
@@ -264,10 +283,10 @@ class _PlaneTracker:
     # -------------------------------------------------------------- frames
     def step(self, t: int) -> None:
         """Track every point into frame ``t`` (frames before it are done)."""
-        opt, k, sp, xd, cm = self.opt, self.k, self.spacing, self.xd, self.cm
+        opt, k, sp, xd = self.opt, self.k, self.spacing, self.xd
         pred = xd[t - 1] + 0.5 * (xd[t - 1] - xd[t - 2]) if t >= 2 else xd[0].copy()
         for _ in range(opt.passes):
-            cert = _certainty(pred, cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
+            cert = self._moving_certainty(pred) if opt.masked else None
             field = PhaseField(self.filt(self.frames[t], cert))
             xd[t] = pred = _dense_step(field, pred, self.dense, self.tgt_d, self.nbr_d, k, sp)
         self.maps.append(field.pm)
@@ -315,10 +334,10 @@ class _PlaneTracker:
         resolves the sign a magnitude image hides), so no tracking error is
         carried over.
         """
-        opt, cm, xd = self.opt, self.cm, self.xd
+        opt, xd = self.opt, self.xd
         k, a = signed_family(self.k)
         filt = self._filter(k)
-        cert = _certainty(xd[t], cm.shape, _REACH, opt.mask_erosion) if opt.masked else None
+        cert = self._moving_certainty(xd[t]) if opt.masked else None
         field = PhaseField(filt(self.frames[t], cert))
         noise = filt.noise_amplitude(self.sigma[t], cert)
         snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
@@ -332,6 +351,14 @@ class _PlaneTracker:
         self.amp_ref = np.median(field.sample(self.xc[t, :n_tag])[2], axis=0)
         if self.refiner is not None:
             self.refiner.hand_off(k, a, self.frames[t], self._fit_certainty(t), self.xc[t])
+
+    def _moving_certainty(self, points: np.ndarray) -> np.ndarray:
+        """Myocardium weights (rows, cols) of the Gabor filters from the tracked dense pixels
+        ``points`` (N, 2) of a frame, eroded by ``mask_erosion``; stripe planes spread them
+        along the stripes (:func:`_spread_along`), grid planes track both directions."""
+        if len(self.k) == 1:
+            points = _spread_along(points, points - self.dense, self.k[0])
+        return _certainty(points, self.cm.shape, _REACH, self.opt.mask_erosion)
 
     def _fit_certainty(self, t: int) -> np.ndarray:
         """Myocardium weights (rows, cols) of the local tag fits in frame ``t``: the tracked
