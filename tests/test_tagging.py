@@ -468,6 +468,39 @@ def test_phantom_stripe_plane_is_tracked_along_its_normal():
     assert np.median(err[ok]) < 0.4 and np.percentile(err[ok], 90) < 1.0
 
 
+def test_human_stripe_plane_stays_on_the_material_through_the_handoff():
+    """A human LA stripe plane (1.3 mm pixels, 7 mm magnitude-SPAMM stripes, T1 1 s over
+    900 ms: f = 0.70 at ES): the tracker hands off to the stripes' signed family k/2, whose
+    Gabor window is twice as wide, while its tracked pixels do not follow the wall's motion
+    along the stripes (thickening, inward motion).  The filters' myocardium must still cover
+    the moving wall: tracks stay on their ED tag phase (unwrapped: a period slip counts) and
+    valid up to past ES, where a certainty of the tracked pixels alone loses most of them."""
+    phantom_mod = pytest.importorskip("sdm_logic.phantom")
+    params = phantom_mod.PhantomParameters.preset(
+        "human", n_sa=1, la_angles_deg=(0.0,), la_tags="stripe", supersampling=2,
+        slice_samples=3, n_frames=13,
+    )
+    ph = phantom_mod.simulate(params, seed=0)
+    n = [p.kind for p in ph.study.planes].index("LA")
+    plane = ph.study.planes[n]
+    tracks = track_plane(plane.images, plane.labels == ph.study.myocardium_label,
+                         plane.geometry, dense_spacing="auto", plane_index=n)
+    frames = range(1, ph.es_frame + 4)
+    f = np.exp(-(ph.motion.frame_times[frames[-1]] + params.tag_delay) / params.tag_fading)
+    assert f < 0.6  # through the hand-off (below 0.8) into the signed-family regime
+    phase_ed = ph.tag_phase(n, tracks.ed_positions)[:, 0]
+    err = np.full((len(frames), tracks.n_points), np.nan)
+    for row, t in enumerate(frames):
+        X = ph.motion.inverse(tracks.positions[t], t)
+        ok = np.all(np.isfinite(X), axis=1)
+        err[row, ok] = np.abs(ph.tag_phase(n, X[ok])[:, 0] - phase_ed[ok])
+    err *= params.tag_spacing / (2 * np.pi) / params.pixel_spacing  # pixels along the normal
+    valid = tracks.valid[frames[0]:frames[-1] + 1]
+    assert valid.mean(axis=1).min() > 0.9
+    seen = np.isfinite(err)
+    assert np.median(err[seen]) < 0.3 and np.percentile(err[seen], 90) < 1.2
+
+
 def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     """Tags fading below half their ED depth: |f cos a cos b + 1 - f| has no energy left at the
     tag frequency; the tracker hands off to (k1 +- k2)/2 and stays on the material, where
