@@ -87,15 +87,29 @@ def _certainty(points: np.ndarray, shape, reach: float, erode: float = 0.0) -> n
 
 
 def _spread_along(points: np.ndarray, moved: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """Tracked stripe-plane pixels (N, 2) and copies of them shifted along the stripes.
+    """Tracked stripe-plane pixels and copies of them shifted along the stripes.
 
-    Stripes observe only the motion along their ``normal`` (2,), pixels^-1 (any
-    length), so the pixels tracked on them keep their ED position along the
-    stripes while the wall moves there too (wall thickening and inward motion
-    in a long-axis view).  The copies cover that unobserved motion: shifts of
-    up to the median motion the points made across the stripes (``moved``
-    (N, 2), pixels: their displacements), the scale of the motion of the plane,
-    in steps of half a pixel (gap-free under ``_REACH``).  Returns (M, 2).
+    Stripes observe only the motion along their normal, so the pixels tracked
+    on them keep their ED position along the stripes while the wall moves there
+    too (wall thickening and inward motion in a long-axis view): a certainty of
+    the tracked pixels alone drifts off the moving wall and shrinks.  The copies
+    cover that unobserved motion, shifted by up to the median motion the pixels
+    made across the stripes (the scale of the plane's motion, from the data) in
+    steps of half a pixel (no gap under ``_REACH``).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+        Tracked pixel positions ``(i, j)`` of a frame, pixels.
+    moved : ndarray of shape (N, 2)
+        Their displacements from ED, pixels.
+    normal : ndarray of shape (2,)
+        The stripes' wave vector (any length, rad/pixel).
+
+    Returns
+    -------
+    ndarray of shape (M, 2)
+        ``points`` and their shifted copies, pixels.
     """
     across = normal / np.linalg.norm(normal)
     along = np.array([-across[1], across[0]])
@@ -458,12 +472,13 @@ def track_plane(
     Every ED myocardial pixel is tracked on the Gabor phase (frame to frame,
     Newton steps toward its ED phases; along the phase gradient for stripes,
     whose motion along the tags is not observed); the tracked pixels give the
-    moving myocardium certainty of the next frame and the neighborhood median
-    that re-seeds gross errors.  Control points are searched from the dense
-    field's prediction (their previous position as fallback), always toward
-    their ED phases, so errors do not accumulate from frame to frame; a point
-    found nowhere near its prediction keeps the prediction and is flagged
-    invalid.
+    moving myocardium certainty of the next frame (for stripes spread along the
+    tags by the plane's motion across them, as the pixels do not follow the wall
+    there) and the neighborhood median that re-seeds gross errors.  Control
+    points are searched from the dense field's prediction (their previous
+    position as fallback), always toward their ED phases, so errors do not
+    accumulate from frame to frame; a point found nowhere near its prediction
+    keeps the prediction and is flagged invalid.
 
     The dense tracks of a grid returned with ``dense_spacing`` start from the
     dense field and are then placed by Newton steps on phases of local
