@@ -155,31 +155,52 @@ def signed_family(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return s, a
 
 
-def signed_targets(phi: np.ndarray, a: np.ndarray, measured: np.ndarray) -> np.ndarray:
-    """Signed-family phases of points from their tag phases and one measurement.
+def signed_targets(
+    phi: np.ndarray, a: np.ndarray, measured: np.ndarray, positions: np.ndarray, k: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Signed-family phases of points from their ED tag phases and one measurement.
+
+    The ED tags are straight, so a point's tag phases are those of the linear
+    phase ``k x + c`` of the ED lattice at its ED position plus a small local
+    departure: unwrapped that way, ``a phi / 2`` is the point's signed-family
+    phase up to ONE offset common to all points (the global sign a magnitude
+    image hides, and ``c``), which the measurement resolves as the circular
+    mean of its differences.  No point's sign rests on its own, noisy,
+    measurement.
 
     Parameters
     ----------
     phi : ndarray of shape (N, D)
-        The points' (ED) phases in the tag family, rad.
+        The points' ED phases in the tag family, rad.
     a : ndarray of shape (D, D), int
         From :func:`signed_family`.
     measured : ndarray of shape (N, D)
         Their signed-family phases measured once (any frame, at the points'
-        tracked positions), rad; only needs to be right to within pi/2.
+        tracked positions), rad.
+    positions : ndarray of shape (N, 2)
+        The points' ED positions, pixels.
+    k : ndarray of shape (D, 2)
+        The tag family's wave vectors, rad/pixel (phases increase along them).
 
     Returns
     -------
-    ndarray of shape (N, D)
-        ``a phi / 2`` plus a global offset (the circular mean, modulo pi, of
-        the differences to the measurement) plus pi where the measurement says
-        so: exact to the precision of ``phi``, not of the measurement.
+    targets : ndarray of shape (N, D)
+        The points' signed-family phases, rad, exact to the precision of ``phi``.
+    coherence : ndarray of shape (D,)
+        Per direction the mean resultant length of ``measured - targets``, in
+        [0, 1]: near 1 when the measured family carries the ED lattice, near 0
+        when it shows something else (anatomy, noise).
     """
-    pred = phi @ a.T / 2
-    delta = np.angle(np.mean(np.exp(2j * (measured - pred)), axis=0)) / 2
-    base = pred + delta
-    flip = np.abs(wrap(measured - base)) > np.pi / 2
-    return wrap(base + np.pi * flip)
+    linear = np.asarray(positions, float) @ np.asarray(k, float).T
+    c = np.angle(np.mean(np.exp(1j * (phi - linear)), axis=0))
+    pred = (linear + c + wrap(phi - linear - c)) @ a.T / 2
+    diff = np.exp(1j * (measured - pred))
+    # the offset modulo pi from the doubled differences (robust to a point off by a half
+    # period), then the global sign from the differences themselves
+    offset = np.angle(np.mean(diff ** 2, axis=0)) / 2
+    mean = np.mean(diff * np.exp(-1j * offset), axis=0)
+    offset = offset + np.pi * (mean.real < 0)
+    return wrap(pred + offset), np.abs(mean)
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:

@@ -307,13 +307,14 @@ class DenseRefiner:
         points' targets follow from their ED targets, with the sign resolved by
         the new family's phases fitted at ``positions`` (N, 2) in ``image``.
         """
-        old_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
+        old = self.nominal
+        old_spacing = float(np.mean(2 * np.pi / np.hypot(*old.T)))
         self.nominal = np.asarray(nominal, float)
         sane, inv = self._inverse_gradients(positions)
         self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))
         self.k = self.k0 @ inv
         measured, _, support = self.fit(image, certainty, positions, self.k)
-        self.target = signed_targets(self.target, a, measured)
+        self.target = signed_targets(self.target, a, measured, self.points, old)[0]
         self.ok = self.ok & support & sane
         self.max_jump *= float(np.mean(2 * np.pi / np.hypot(*self.nominal.T))) / old_spacing
 

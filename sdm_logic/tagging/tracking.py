@@ -45,6 +45,10 @@ _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
 _HANDOFF_CHECK = 0.9  # look for the signed SPAMM family every frame below this x ED tag SNR
 _HANDOFF_SNR = 6.0  # least tag SNR of the signed family at the hand-off
 _HANDOFF_RATIO = 1.0  # ... and at least the tag family's SNR
+# ... and it carries the ED lattice: the mean resultant length of its measured phases about
+# the ones the ED tag phases predict, which is about the fraction of the points it locates
+# (the rest random), is at least one half: most points follow the lattice
+_HANDOFF_COHERENCE = 0.5
 DENSE_STEP_TAGS = 3 / 7
 """``dense_spacing="auto"`` of :func:`track_plane`, tag spacings (0.3 mm at 0.7 mm mouse tags)."""
 
@@ -357,11 +361,15 @@ class _PlaneTracker:
         snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
         if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
-        self.handoff, self.k, self.filt = t, k, filt
-        self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
+        tgt_d, coherence = signed_targets(self.tgt_d, a, field.sample(xd[t])[0], self.dense,
+                                          self.k)
+        if coherence.min() < _HANDOFF_COHERENCE:
+            return
         n_tag = self.n_tag
-        self.tgt_d = signed_targets(self.tgt_d, a, field.sample(xd[t])[0])
-        self.tgt_c = signed_targets(self.tgt_c, a, field.sample(self.xc[t, :n_tag])[0])
+        self.tgt_c = signed_targets(self.tgt_c, a, field.sample(self.xc[t, :n_tag])[0],
+                                    self.ctrl, self.k)[0]
+        self.tgt_d, self.handoff, self.k, self.filt = tgt_d, t, k, filt
+        self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
         self.amp_ref = np.median(field.sample(self.xc[t, :n_tag])[2], axis=0)
         if self.refiner is not None:
             self.refiner.hand_off(k, a, self.frames[t], self._fit_certainty(t), self.xc[t])
