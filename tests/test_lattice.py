@@ -20,7 +20,7 @@ from sdm_logic.tagging import (
     parse_tag_options,
     plane_lattice,
 )
-from sdm_logic.tagging.lattice import canonical
+from sdm_logic.tagging.lattice import canonical, signed_family, signed_targets, wrap
 
 
 def tagged_disc(
@@ -264,3 +264,29 @@ def test_a_small_plane_without_tags_is_left_out_a_large_one_is_refused():
         study_lattices(study(plane(img, labels, "SA0", 0.0), plane(flat, labels, "SA1", 8.0)))
     with pytest.raises(TrackingError, match="no tag set"):
         study_lattices(study(plane(flat, (cap * 2).astype(np.int16), "SA1", 8.0)))
+
+
+@pytest.mark.parametrize("n_sets", [1, 2])
+def test_signed_targets_follow_the_ed_lattice_not_the_noisy_measurement(n_sets):
+    """The signed-family phase of every point is a phi / 2 of its unwrapped ED tag phase plus
+    one global offset: exact up to that offset's estimate, with no point a half period off,
+    from a measurement whose noise (1 rad) would flip a tenth of the points' signs if each
+    were read from its own measurement; a measurement that does not carry the lattice has
+    coherence near 0."""
+    rng = np.random.default_rng(0)
+    angles = np.radians([30.0, 120.0][:n_sets])
+    k = 2 * np.pi / 7.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    positions = rng.uniform(0, 60, size=(3000, 2))
+    unwrapped = positions @ k.T + 2.5 + rng.normal(0, 0.2, size=(3000, n_sets))
+    s, a = signed_family(k)
+    truth = unwrapped @ a.T / 2 + np.pi  # the global sign the magnitude hides
+    measured = wrap(truth + rng.normal(0, 1.0, size=truth.shape))
+    assert (np.abs(wrap(measured - truth)) > np.pi / 2).mean() > 0.1
+    targets, coherence = signed_targets(wrap(unwrapped), a, measured, positions, k)
+    error = wrap(targets - truth)
+    assert np.abs(error).max() < 0.1  # the offset's estimate from 3000 points
+    assert np.ptp(error, axis=0).max() < 1e-9  # one offset for all points
+    assert np.all(coherence > 0.5)
+    _, incoherent = signed_targets(wrap(unwrapped), a, rng.uniform(-np.pi, np.pi, truth.shape),
+                                   positions, k)
+    assert np.all(incoherent < 0.1)

@@ -304,8 +304,10 @@ class DenseRefiner:
 
         The new family's ED wave vectors are ``nominal = a k / 2`` (2, 2) of the
         current ones (:func:`~sdm_logic.tagging.lattice.signed_family`); the
-        points' targets follow from their ED targets, with the sign resolved by
-        the new family's phases fitted at ``positions`` (N, 2) in ``image``.
+        points' targets follow from their ED targets unwrapped along the ED
+        lattice, with the one global offset resolved by the new family's phases
+        fitted at ``positions`` (N, 2) in ``image``
+        (:func:`~sdm_logic.tagging.lattice.signed_targets`).
         """
         old = self.nominal
         old_spacing = float(np.mean(2 * np.pi / np.hypot(*old.T)))

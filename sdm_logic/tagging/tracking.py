@@ -347,10 +347,14 @@ class _PlaneTracker:
         centers); the signed pattern's own family
         (:func:`~sdm_logic.tagging.lattice.signed_family`) is unbiased and grows
         as the tags fade.  Once its tag SNR over the tracked myocardium is
-        ``_HANDOFF_SNR`` and the tag family's, every point's target in it
-        is derived from its ED tag phases (the measurement in frame ``t`` only
-        resolves the sign a magnitude image hides), so no tracking error is
-        carried over.
+        ``_HANDOFF_SNR`` and the tag family's, and its phases follow the ED
+        lattice (coherence ``_HANDOFF_COHERENCE``: an image without the
+        signed pattern, e.g. saturation tags, shows the new family's filters
+        only anatomy), every point's target in it is derived from its ED tag
+        phases unwrapped along the ED lattice
+        (:func:`~sdm_logic.tagging.lattice.signed_targets`: the measurement in
+        frame ``t`` only resolves the one global sign a magnitude image hides),
+        so no tracking error is carried over.
         """
         opt, xd = self.opt, self.xd
         k, a = signed_family(self.k)
