@@ -38,6 +38,9 @@ _MIN_SUPPORT = 0.35  # fraction of the full window's weight a fit needs
 MAX_JUMP_TAGS = 0.3
 """Default ``max_jump`` of :class:`DenseRefiner`: a point's largest correction, tag spacings."""
 _RIDGE = 1e-6  # relative to the mean diagonal of the normal matrix
+_WAVE_SIGMA_TAGS = 0.8  # window of the wave-vector fits after a hand-off, its family's spacings
+_WAVE_ITERATIONS = 2
+_WAVE_MAX_CHANGE = 0.4  # a fitted wave vector further from the deformation's (relative) is not used
 
 
 def dense_grid(dense: np.ndarray, ctrl: np.ndarray, lo: np.ndarray, step_px: float) -> np.ndarray:
@@ -105,6 +108,50 @@ class LocalTagFit:
             Whether the window held enough myocardium for a well-posed fit
             (phases without support are not meaningful).
         """
+        coef, support = self._solve(image, certainty, x, k, dk, slopes=False)
+        c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]  # a cos + b sin = Re[(a - i b) exp(i theta)]
+        return np.angle(c), np.abs(c), support
+
+    def wavevectors(
+        self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray,
+        n_iter: int = 2,
+    ) -> np.ndarray:
+        """Local wave vectors fitted to the image around points ``x``, starting from ``k``.
+
+        Gauss-Newton on the model with a linear phase term per tag direction,
+        ``Re[(c_n + g_n . d) exp(i k_n . d)]``: to first order
+        ``c_n exp(i (k_n + dk_n) . d) (1 + e_n . d)``, so ``Im(g_n / c_n)`` is the
+        correction ``dk_n`` of row ``n`` (and ``Re`` the amplitude's gradient).
+
+        Parameters
+        ----------
+        image, certainty : ndarray of shape (rows, cols)
+            The frame and its myocardium weights in [0, 1].
+        x : ndarray of shape (N, 2)
+            Window centers ``(i, j)``, pixels.
+        k : ndarray of shape (N, 2, 2)
+            Start wave vectors (row n for tag direction n), rad/pixel.
+        n_iter : int
+            Gauss-Newton iterations.
+
+        Returns
+        -------
+        ndarray of shape (N, 2, 2)
+            Fitted wave vectors, rad/pixel; NaN where a fit had no tag amplitude.
+        """
+        k = np.array(k, float)
+        for _ in range(n_iter):
+            coef, _ = self._solve(image, certainty, x, k, None, slopes=True)
+            c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]
+            g = (coef[:, 11:19:2] - 1j * coef[:, 12:19:2]).reshape(-1, 2, 2)  # [n, axis]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                k += np.imag(g / c[..., None])
+        return k
+
+    def _solve(self, image, certainty, x, k, dk, *, slopes: bool):
+        """Weighted least-squares coefficients (N, 11; 19 with ``slopes``: columns
+        ``11 + 4 n + 2 axis`` and ``+ 1``, the cos and sin terms of direction ``n`` times
+        ``d[axis]``) of the model, and the support (N,)."""
         rows, cols = image.shape
         f32 = np.float32
         base = np.round(x).astype(int)
@@ -119,7 +166,8 @@ class LocalTagFit:
         w = np.where(inside, certainty.ravel()[flat].astype(f32), f32(0)) * window
         support = w.sum(axis=1) >= _MIN_SUPPORT * self.full_weight
         w[~support] = window[~support]  # keeps the algebra well-posed; flagged by ``support``
-        basis = np.empty((len(x), 11, pi.shape[1]), f32)
+        n_col = 19 if slopes else 11
+        basis = np.empty((len(x), n_col, pi.shape[1]), f32)
         basis[:, 0], basis[:, 1], basis[:, 2] = 1.0, di, dj
         kk = k.astype(f32)
         if dk is not None:
@@ -135,14 +183,17 @@ class LocalTagFit:
         cc, ss, sc, cs = c1 * c2, s1 * s2, s1 * c2, c1 * s2
         basis[:, 7], basis[:, 8] = cc - ss, sc + cs  # k_1 + k_2
         basis[:, 9], basis[:, 10] = cc + ss, sc - cs  # k_1 - k_2
+        if slopes:
+            for n in range(2):
+                for a, d in enumerate((di, dj)):
+                    basis[:, 11 + 4 * n + 2 * a] = d * basis[:, 3 + 2 * n]
+                    basis[:, 12 + 4 * n + 2 * a] = d * basis[:, 4 + 2 * n]
         sw = np.sqrt(w)
         basis *= sw[:, None, :]
         a = (basis @ basis.transpose(0, 2, 1)).astype(float)
         rhs = (basis @ (sw * image.ravel()[flat].astype(f32))[..., None]).astype(float)
-        a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / 11)[:, None, None] * np.eye(11)
-        coef = np.linalg.solve(a, rhs)[..., 0]
-        c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]  # a cos + b sin = Re[(a - i b) exp(i theta)]
-        return np.angle(c), np.abs(c), support
+        a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / n_col)[:, None, None] * np.eye(n_col)
+        return np.linalg.solve(a, rhs)[..., 0], support
 
 
 def refine_points(
@@ -288,6 +339,7 @@ class DenseRefiner:
         self.nbr[~self.use] = 0
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
+        self.wave_fit: LocalTagFit | None = None  # set by the hand-off
 
     def _inverse_gradients(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Which points have a usable deformation gradient at ``positions`` (N, 2), and its
@@ -309,13 +361,31 @@ class DenseRefiner:
         """
         old_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
         self.nominal = np.asarray(nominal, float)
+        new_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
+        self.wave_fit = LocalTagFit(_WAVE_SIGMA_TAGS * new_spacing)
         sane, inv = self._inverse_gradients(positions)
         self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))
         self.k = self.k0 @ inv
         measured, _, support = self.fit(image, certainty, positions, self.k)
         self.target = signed_targets(self.target, a, measured)
         self.ok = self.ok & support & sane
-        self.max_jump *= float(np.mean(2 * np.pi / np.hypot(*self.nominal.T))) / old_spacing
+        self.max_jump *= new_spacing / old_spacing
+
+    def _image_wavevectors(
+        self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray
+    ) -> np.ndarray:
+        """Wave vectors (N, 2, 2) fitted to ``image`` around ``x`` (N, 2), started from ``k``.
+
+        Each point's fit (:meth:`LocalTagFit.wavevectors`), then the median over its
+        neighbors; ``k`` is kept where that is not finite or changes a row by more
+        than ``_WAVE_MAX_CHANGE`` of its length.
+        """
+        fitted = self.wave_fit.wavevectors(image, certainty, x, k, n_iter=_WAVE_ITERATIONS)
+        fitted = np.nanmedian(np.where(self.use[..., None, None], fitted[self.nbr], np.nan),
+                              axis=1)
+        change = np.linalg.norm(fitted - k, axis=2) / np.linalg.norm(k, axis=2)
+        ok = np.all(np.isfinite(fitted), axis=(1, 2)) & np.all(change < _WAVE_MAX_CHANGE, axis=1)
+        return np.where(ok[:, None, None], fitted, k)
 
     def step(
         self, image: np.ndarray, certainty: np.ndarray, robust: np.ndarray
@@ -327,6 +397,8 @@ class DenseRefiner:
         start = robust + self.offset
         sane, inv = self._inverse_gradients(start)
         k = np.where(sane[:, None, None], self.k0 @ inv, self.k)
+        if self.wave_fit is not None:
+            k = self._image_wavevectors(image, certainty, start, k)
         # d k / d x: the fit of k over the neighbors' ED positions, times dX/dx = F^-1
         dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)
         dk = np.where(sane[:, None, None, None], dk, 0.0)
