@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from sdm_logic import GeometryError, ParameterError, PlaneGeometry, TrackingError
 from sdm_logic.tagging import (
@@ -25,7 +26,8 @@ from sdm_logic.tagging import (
     track_study,
     wrap,
 )
-from sdm_logic.tagging.refine import LocalTagFit, local_gradients
+from sdm_logic.tagging.lattice import signed_family
+from sdm_logic.tagging.refine import DenseRefiner, LocalTagFit, local_gradients
 
 PIXEL = 0.1  # mm
 
@@ -290,6 +292,52 @@ def test_local_fit_follows_phase_curvature(deformed_grid):
         errors.append(np.abs(wrap(ph - phase(pts) - np.pi))[support].max())
     assert errors[1] < 1e-3 < 0.01 < errors[0]
 
+
+def _spamm_image(phase, f):
+    """Magnitude 1-1 SPAMM ``|f cos(a/2) cos(b/2) + 1 - f|`` of tag phases (P, 2), (64, 64)."""
+    return np.abs(f * np.prod(np.cos(0.5 * phase), axis=1) + 1 - f).reshape(64, 64)
+
+
+def test_local_fit_wavevectors_of_a_deformed_grid(deformed_grid):
+    g = deformed_grid
+    k, pts, band = g["k"], g["pts"], g["band"].astype(float)
+    image = _grid_image(g["x"] @ k.T + g["offset"], g["x"])
+    start = np.broadcast_to(np.array([[0.8, 0.3], [-0.3, 0.8]]), (len(pts), 2, 2))  # K_0
+    fitted = LocalTagFit(5.0).wavevectors(image, band, pts, start, n_iter=3)
+    error = np.linalg.norm(fitted - k, axis=2) / np.linalg.norm(k, axis=1)
+    assert np.linalg.norm(start - k, axis=2).min() / np.linalg.norm(k, axis=1).max() > 0.1
+    assert np.median(error) < 0.005 and np.percentile(error, 95) < 0.02
+
+
+def test_refiner_wavevectors_after_the_hand_off_come_from_the_image(deformed_grid):
+    """In the signed-family regime the wave vectors of the fits are fitted to the frame:
+    seeds whose deformation under-reports the stretch (the Gabor field's bias) do not bias
+    them (the deformation of the seeds alone: 6 % off)."""
+    g = deformed_grid
+    k0, x, band = np.array([[0.8, 0.3], [-0.3, 0.8]]), g["x"], g["band"]
+    pts = g["pts"][::3]
+    refiner = DenseRefiner(3.5, k0, _spamm_image(x @ k0.T, 1.0), band.astype(float), pts)
+    signed, a = signed_family(k0)
+    refiner.hand_off(signed, a, _spamm_image(x @ k0.T, 0.7), band.astype(float), pts)
+    c = pts.mean(axis=0)
+    stretch = np.array([[1.15, 0.05], [0.0, 0.9]])  # F about c
+
+    def deform(p, F):
+        return (p - c) @ F.T + c
+
+    frame = _spamm_image(deform(x, np.linalg.inv(stretch)) @ k0.T, 0.6)  # phases of X
+    moved = np.round(deform(g["pts"], stretch)).astype(int)
+    cert = np.zeros(band.shape, bool)
+    cert[moved[:, 1], moved[:, 0]] = True
+    cert = ndimage.binary_closing(cert).astype(float)
+    truth = deform(pts, stretch)
+    placed, residual = refiner.step(frame, cert, deform(pts, 0.5 * (stretch + np.eye(2))))
+    good = np.isfinite(residual)
+    k_true = signed @ np.linalg.inv(stretch)
+    k_error = np.linalg.norm(refiner.k[good] - k_true, axis=2) / np.linalg.norm(k_true, axis=1)
+    assert good.mean() > 0.9
+    assert np.median(k_error) < 0.03
+    assert np.median(np.hypot(*(placed - truth)[good].T)) < 0.3
 
 def test_local_gradients_of_an_affine_map():
     rng = np.random.default_rng(4)
