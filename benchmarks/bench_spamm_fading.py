@@ -15,8 +15,9 @@ next to the truth's.
 
 ``--oracle`` (default on): the same SPAMM tracking with the local wave vectors
 of the dense refiner (:class:`~sdm_logic.tagging.refine.DenseRefiner`, which
-otherwise derives them from the deformation gradient of its start positions)
-taken from the phantom's true deformation: what the refiner does once its
+otherwise derives them from the deformation gradient of its start positions and,
+after a hand-off to the signed family, fits them to the frame) taken from the
+phantom's true deformation: what the refiner does once its
 wave vectors are right.  An experiment on private hooks, not an API.
 """
 
@@ -28,7 +29,9 @@ import contextlib
 import numpy as np
 
 from sdm_logic.phantom import PhantomParameters, simulate
-from sdm_logic.tagging import DENSE, refine, track_plane, tracking
+from sdm_logic.tagging import DENSE, TagOptions, refine, track_plane, tracking
+from sdm_logic.tagging.geometry import plane_lattice
+from sdm_logic.tagging.lattice import signed_family
 
 
 def true_wavevectors(ph, n: int, ij: np.ndarray, frame: int, like: np.ndarray) -> np.ndarray:
@@ -66,6 +69,10 @@ def oracle_wavevectors(ph, n: int, until: int | None = None, k_errors: list | No
     """
     frame = {}
     step, gradients = tracking._PlaneTracker.step, refine.DenseRefiner._inverse_gradients
+    fitted = refine.DenseRefiner._image_wavevectors
+
+    def active():
+        return 0 < frame.get("t", 0) <= (until if until is not None else np.inf)
 
     def tracker_step(self, t):
         frame.update(t=t, lo=self.lo)
@@ -78,18 +85,23 @@ def oracle_wavevectors(ph, n: int, until: int | None = None, k_errors: list | No
 
     def inverse_gradients(self, positions):
         sane, inv = gradients(self, positions)
-        if 0 < frame.get("t", 0) <= (until if until is not None else np.inf):
+        if active():
             k = true_wavevectors(ph, n, positions + frame["lo"], frame["t"], self.k0 @ inv)
             inv = np.linalg.solve(self.k0, k)  # k0 @ inv = k
         return sane, inv
 
+    def image_wavevectors(self, image, certainty, x, k):
+        return k if active() else fitted(self, image, certainty, x, k)
+
     tracking._PlaneTracker.step = tracker_step
     refine.DenseRefiner._inverse_gradients = inverse_gradients
+    refine.DenseRefiner._image_wavevectors = image_wavevectors
     try:
         yield
     finally:
         tracking._PlaneTracker.step = step
         refine.DenseRefiner._inverse_gradients = gradients
+        refine.DenseRefiner._image_wavevectors = fitted
 
 
 def radial_slope(ed: np.ndarray, now: np.ndarray) -> float:
@@ -118,6 +130,41 @@ def per_frame(ph, n: int, until: int | None) -> None:
         ours, true = radial_slope(ed, tracks.pixels[t, d]), radial_slope(ed, truth[d])
         print(f"  {t:2d} {f[t]:.2f} {k_errors[t - 1]:.3f} {ours:+.3f} ({true:+.3f})"
               f" {np.median(err):.2f} {1 - tracks.valid[t][seen].mean():.2f}", flush=True)
+
+
+def wave_fit_bias(ph, n: int, handed_off: bool) -> None:
+    """Print the bias of the image-fitted wave vectors at end-systole, by window size.
+
+    :meth:`LocalTagFit.wavevectors` started from the true wave vectors, at the true
+    positions of every fourth ED myocardial pixel, myocardium weights from the truth:
+    median radial and circumferential stretch (``F = (K_0^-1 K)^-1`` along the
+    directions from the points' centroid) minus the truth's, median relative error.
+    """
+    plane, es = ph.study.planes[n], ph.es_frame
+    mask = plane.labels == ph.study.myocardium_label
+    k0 = plane_lattice(plane.images[0], mask, plane.geometry, TagOptions()).wavevectors
+    k0 = signed_family(k0)[0] if handed_off else k0
+    moved = ph.apparent_inplane(n, np.argwhere(mask)[:, ::-1].astype(float), es)
+    moved = moved[np.all(np.isfinite(moved), axis=1)]
+    cert = tracking._certainty(moved, mask.shape, tracking._REACH)
+    pts = moved[::4]
+    k0 = np.broadcast_to(k0, (len(pts), 2, 2))
+    true = true_wavevectors(ph, n, pts, es, k0.copy())
+    radial = (pts - pts.mean(axis=0)) / np.linalg.norm(pts - pts.mean(axis=0), axis=1)[:, None]
+    circ = radial[:, ::-1] * [-1, 1]
+
+    def stretch(k, u):
+        return np.einsum("na,nab,nb->n", u, np.linalg.inv(np.linalg.solve(k0, k)), u)
+
+    spacing = float(np.mean(2 * np.pi / np.hypot(*k0[0].T)))
+    print(f"{plane.name} at ES, wave vectors fitted from the truth: window (spacings)"
+          f" radial / circumferential stretch bias (truth {np.median(stretch(true, radial)):.2f}"
+          f" / {np.median(stretch(true, circ)):.2f}), k-error")
+    for window in (0.4, 0.6, 0.8, 1.2):
+        k = refine.LocalTagFit(window * spacing).wavevectors(plane.images[es], cert, pts, true)
+        bias = [np.median(stretch(k, u) - stretch(true, u)) for u in (radial, circ)]
+        err = np.median(np.linalg.norm(k - true, axis=2) / np.linalg.norm(true, axis=2))
+        print(f"  {window:.1f} {bias[0]:+.3f} / {bias[1]:+.3f} {err:.3f}")
 
 
 def measure(ph, n: int) -> str:
@@ -174,6 +221,7 @@ def main() -> None:
         if args.frames_of:
             for until in (None, args.oracle_until) if model == "spamm" else (None,):
                 per_frame(ph, names.index(args.frames_of), until)
+            wave_fit_bias(ph, names.index(args.frames_of), handed_off=model == "spamm")
 
 
 if __name__ == "__main__":
