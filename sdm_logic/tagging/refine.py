@@ -21,6 +21,14 @@ carried by the material, so ``K(x) = K_0 F^-1`` with ``K_0`` the ED wave vectors
 deformation gradient, here from local affine fits of the tracks of neighboring
 points; the spatial derivative of that ``K`` field adds the phase curvature of a
 non-uniform deformation (the wall thickens more at the endocardium) to the model.
+
+After a hand-off to the signed family of fading magnitude SPAMM (``hand_off``) that
+loop (tracks, ``F``, wave vectors, fitted phases, tracks) drifts: the wave vectors
+from the tracks' deformation are 13-19 % off within two frames.  There they are
+fitted to each frame instead (:meth:`LocalTagFit.wavevectors`: Gauss-Newton on the
+model with a linear phase term per direction, over a window of 0.8 of the family's
+spacing, started from ``K_0 F^-1``), then taken as the median over the point's
+neighbors.
 """
 
 from __future__ import annotations
@@ -292,10 +300,12 @@ class DenseRefiner:
     Each frame, a point starts from its position in the robust (Gabor) dense
     field plus its last accepted correction; the wave vectors and their
     derivatives come from the deformation gradients of these starts over the
-    point's neighbors; Newton steps then find the position of its ED phase
-    pair.  A point whose result lies more than ``max_jump`` tag spacings from
-    the robust position, whose window holds too little myocardium or whose phase
-    pair is not matched is rejected (residual inf) and keeps the robust position.
+    point's neighbors (after :meth:`hand_off`, the wave vectors are then fitted
+    to the frame, see the module docstring); Newton steps then find the
+    position of its ED phase pair.  A point whose result lies more than
+    ``max_jump`` tag spacings from the robust position, whose window holds too
+    little myocardium or whose phase pair is not matched is rejected (residual
+    inf) and keeps the robust position.
 
     Parameters
     ----------
