@@ -290,3 +290,29 @@ def test_signed_targets_follow_the_ed_lattice_not_the_noisy_measurement(n_sets):
     _, incoherent = signed_targets(wrap(unwrapped), a, rng.uniform(-np.pi, np.pi, truth.shape),
                                    positions, k)
     assert np.all(incoherent < 0.1)
+
+
+def test_a_grazing_sliver_of_myocardium_is_left_out_not_tracked_as_noise():
+    """A slice grazing the base labels scattered partial-volume pixels over many tag cells but
+    leaves the filters (which erode the myocardium by a pixel) nothing: its tags cannot be
+    measured, so the plane is left out, without NaN contrast slipping past the ED check."""
+    import warnings
+
+    from sdm_logic.imageio import CinePlane, CineStudy
+    from sdm_logic.tagging import track_study
+
+    img, mask = tagged_disc(spacing=7.0, angles=(30.0, 120.0), snr=15.0)
+    rows, cols = np.indices(mask.shape)
+    sliver = mask & ((rows + cols) % 2 == 0)  # a checkerboard: no pixel survives the erosion
+    assert sliver.sum() > 4 * 7.0**2  # not small by its area alone
+
+    def plane(lab, name, z):
+        geo = PlaneGeometry(np.array([0.0, 0.0, z]), np.eye(3), (1.0, 1.0), 1.0)
+        return CinePlane(np.stack([img, img]), geo, (lab * 2).astype(np.int16), "SA", name)
+
+    study = CineStudy([plane(mask, "SA0", 0.0), plane(sliver, "SA1", 8.0)],
+                      np.array([0.0, 0.05]), name="sliver")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tracks = track_study(study, dense_spacing="auto")
+    assert set(np.unique(tracks.plane)) == {0}

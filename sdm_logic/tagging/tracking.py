@@ -286,11 +286,13 @@ class _PlaneTracker:
         self.snr = np.empty((n_frames, n_ctrl))
         self.resid = np.zeros((n_frames, n_ctrl))
         self.xd[0], self.xc[0] = dense, np.concatenate([ctrl, dense[sel]])
-        self.conf[0] = np.clip(np.min(amp_c / self.amp_ref, axis=1), 0, 1)
         noise = self._noise(0, ed_cert)
-        self.snr[0] = np.min(amp_c, axis=1) / _sample(noise, self.xc[0])
-        self.snr_dense = [np.median(np.min(field.sample(dense)[2], axis=1)
-                                    / _sample(noise, dense))]
+        # no response at all (an ED myocardium the eroded certainty leaves empty) is no contrast
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.conf[0] = np.nan_to_num(np.clip(np.min(amp_c / self.amp_ref, axis=1), 0, 1))
+            self.snr[0] = np.nan_to_num(np.min(amp_c, axis=1) / _sample(noise, self.xc[0]))
+            self.snr_dense = [float(np.nan_to_num(np.median(
+                np.min(field.sample(dense)[2], axis=1) / _sample(noise, dense))))]
         if np.median(self.snr[0]) < opt.min_tag_snr:
             raise TrackingError(
                 f"{self.name}: the ED myocardium shows no tag contrast (median tag amplitude "
@@ -691,9 +693,11 @@ def track_study(
     Returns
     -------
     ControlTracks
-        All planes' points, ``plane`` indexing ``study.planes``.  A small plane
-        (:func:`~sdm_logic.tagging.geometry.small_plane`: an apical cap) without
-        a tag point in its myocardium contributes none.
+        All planes' points, ``plane`` indexing ``study.planes``.  A plane whose
+        myocardium, as the filters see it (eroded by ``options.mask_erosion``),
+        is small (:func:`~sdm_logic.tagging.geometry.small_plane`: an apical cap,
+        or the scattered partial-volume pixels of a slice grazing the base) and
+        shows no tags contributes none.
     """
     options, dense_spacing = _options(options), check_dense_spacing(dense_spacing)
     jobs = _plane_jobs(study)
@@ -725,8 +729,11 @@ def track_study(
                                dense_spacing=dense_spacing, plane_index=n, name=p.name,
                                progress=report(p.name))
         except TrackingError:
-            if small_plane(mask, float(lattice.spacing_px().mean())):
-                return None  # an apical cap without a tag point: nothing to track
+            seen = mask if not options.masked else _certainty(
+                np.argwhere(mask)[:, ::-1].astype(float), mask.shape, _REACH,
+                options.mask_erosion) > 0
+            if small_plane(seen, float(lattice.spacing_px().mean())):
+                return None  # an apical cap or a grazing sliver: too little to show tags
             raise
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
