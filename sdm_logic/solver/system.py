@@ -75,13 +75,13 @@ def build_K(vh: np.ndarray, graph: NeighborGraph) -> sp.csr_matrix:
     ``||K T||^2`` is Eq. 1.
     """
     i, j = graph.edges.T
-    n_edges = len(i)
-    wv = graph.weights[:, None] * vh[i]  # (E, 4)
-    rows = np.repeat(np.arange(n_edges), 8)
-    cols = np.concatenate([4 * i[:, None] + np.arange(4), 4 * j[:, None] + np.arange(4)], axis=1)
+    n_edges, d = len(i), vh.shape[1]
+    wv = graph.weights[:, None] * vh[i]  # (E, d)
+    rows = np.repeat(np.arange(n_edges), 2 * d)
+    cols = np.concatenate([d * i[:, None] + np.arange(d), d * j[:, None] + np.arange(d)], axis=1)
     vals = np.concatenate([wv, -wv], axis=1)
     return sp.csr_matrix(
-        (vals.ravel(), (rows, cols.ravel())), shape=(n_edges, 4 * graph.n_points)
+        (vals.ravel(), (rows, cols.ravel())), shape=(n_edges, d * graph.n_points)
     )
 
 
@@ -90,11 +90,11 @@ def build_D(vh: np.ndarray, idx: np.ndarray | None = None) -> sp.csr_matrix:
 
     ``(D T)_r = T_{idx_r}^T v_{idx_r}``: the deformed position of point ``idx_r``.
     """
-    n = len(vh)
+    n, d = vh.shape
     idx = np.arange(n) if idx is None else np.asarray(idx)
-    rows = np.repeat(np.arange(len(idx)), 4)
-    cols = (4 * idx[:, None] + np.arange(4)).ravel()
-    return sp.csr_matrix((vh[idx].ravel(), (rows, cols)), shape=(len(idx), 4 * n))
+    rows = np.repeat(np.arange(len(idx)), d)
+    cols = (d * idx[:, None] + np.arange(d)).ravel()
+    return sp.csr_matrix((vh[idx].ravel(), (rows, cols)), shape=(len(idx), d * n))
 
 
 def _complements(basis: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -181,7 +181,7 @@ class NormalSystem:
         tick(0.0)
         half = None if progress is None else (lambda f: progress(0.5 * f))
         self._factor = NestedDissectionCholesky(A + self.rho * sp.eye(A.shape[0]), vh[:, :3],
-                                                progress=half)
+                                                block=vh.shape[1], progress=half)
         fits = m * m * 8 <= DENSE_BYTES
         if dense is None:
             dense = fits
@@ -335,7 +335,7 @@ class NormalSystem:
     def transforms(self, S: np.ndarray) -> np.ndarray:
         """Displacement transforms ``T - T_id`` in normalized coordinates, (r, 4n, 3)."""
         t = self._transform_columns(S)
-        return np.moveaxis(t.reshape(4 * self.n, 3, S.shape[1]), 2, 0)
+        return np.moveaxis(t.reshape(-1, 3, S.shape[1]), 2, 0)
 
     def _transform_columns(self, S: np.ndarray) -> np.ndarray:
         """The fitted transforms (4n, 3r) of observed displacement vectors ``S`` (q, r)."""
