@@ -416,14 +416,17 @@ def _group_starts(obs_point: np.ndarray) -> np.ndarray:
 
 
 def _check_observability(vh_c: np.ndarray, basis: np.ndarray | None) -> None:
-    """The observations must determine a global affine motion (12 parameters)."""
+    """The observations must determine a global affine motion (12 parameters; ``3 d`` for
+    transforms of ``d``-column coordinates)."""
+    width = vh_c.shape[1]
     if basis is None:
         rank = np.linalg.matrix_rank(vh_c, tol=1e-8 * np.sqrt(len(vh_c)))
-        ok = rank == 4
+        ok = rank == width
     else:
-        rows = np.einsum("ma,mdk->mkad", vh_c, basis).reshape(-1, 12)
+        rows = np.einsum("ma,mdk->mkad", vh_c, basis).reshape(-1, 3 * width)
         rows = rows[np.linalg.norm(rows, axis=1) > 0]
-        ok = len(rows) >= 12 and np.linalg.matrix_rank(rows, tol=1e-8 * np.sqrt(len(rows))) == 12
+        ok = len(rows) >= 3 * width and np.linalg.matrix_rank(
+            rows, tol=1e-8 * np.sqrt(len(rows))) == 3 * width
     if not ok:
         raise ObservabilityError(
             "the observed control points do not determine a global affine motion: need at "
