@@ -10,7 +10,9 @@ all, for fields that each remove one source of error from the one above:
 
 - the analysis as it runs (SDM-L1+L2, second fit to the tag-line crossings);
 - LDM to the raw tracks (no sparse errors, no crossing correction);
-- LDM with the SA tracks replaced by the truth (the tracking error of the SA slices);
+- per plane, the slope of the ES radial displacement of its tracks against the ED
+  radius (and the true one), and LDM with only its tracks replaced by the truth;
+- LDM with the SA tracks replaced by the truth (true material positions);
 - LDM to the true positions of every control point, in-plane, then in 3D;
 - LDM to the true 3D positions of every model point inside an SA slice;
 - no model: the truth sampled at the SA heights, interpolated linearly in
@@ -24,7 +26,8 @@ that appends the unit radial vector about the model's long axis to the
 coordinates (``(x, e_r, 1)``, 6 columns): a thickening whose direction
 rotates around the ring is then affine in the embedding and costs no
 internal energy.  It prints the analysis and the 3D-controls row with it, and
-the ES median position error of both analyses.
+the ES median position error of both analyses (in all and per fifth of the LV
+length).
 """
 
 from __future__ import annotations
@@ -111,10 +114,35 @@ class Budget:
         system = sdm.system(r.model.control_idx, lam=r.params.lam, basis=self.basis[self.used])
         return _fit(sdm, system, r.study, r.model, r.tracks, self.used, r.params).positions
 
-    def es_error(self, positions: np.ndarray) -> float:
-        """Median ES distance to the true positions over the model points, mm."""
-        d = positions[self.es] - self.true[self.es]
-        return float(np.median(np.linalg.norm(d, axis=1)[self.defined]))
+    def es_error(self, positions: np.ndarray) -> str:
+        """Median ES distance to the true positions over the model points, in all and per
+        fifth of the LV length from the apex, mm."""
+        d = np.linalg.norm(positions[self.es] - self.true[self.es], axis=1)[self.defined]
+        zeta = self.phantom.motion.wall_coordinates(self.result.model.points)[1][self.defined]
+        fifth = np.clip((zeta * 5).astype(int), 0, 4)
+        return f"{np.median(d):.4f} (" + " / ".join(
+            f"{np.median(d[fifth == k]):.3f}" for k in range(5)) + ")"
+
+    def per_plane(self, sdm) -> None:
+        """Per plane: the ES slope of the radial displacement against the ED radius about the
+        long axis over its tracks and in truth, and the LDM fit with only its tracks replaced
+        by the truth."""
+        r, tr = self.result, self.result.tracks
+        ed, plane = tr.ed_positions[self.used], tr.plane[self.used]
+        d = ed - r.model.apex
+        perp = d - np.outer(d @ r.model.long_axis, r.model.long_axis)
+        radius = np.linalg.norm(perp, axis=1)
+        e_r = perp / radius[:, None]
+        for k, p in enumerate(r.study.planes):
+            sel = (plane == k) & self.valid[self.es]
+            if not sel.any():
+                continue
+            slopes = [np.polyfit(radius[sel], ((x[self.es] - ed) * e_r).sum(axis=1)[sel], 1)[0]
+                      for x in (self.tracked, self.true_ctrl)]
+            mixed = np.where((plane == k)[None, :, None], self.true_ctrl, self.tracked)
+            self.row(f"LDM, {p.name} tracks replaced (radial slope {slopes[0]:.2f} of "
+                     f"{slopes[1]:.2f})", self.ldm(sdm, r.model.control_idx, mixed,
+                                                    self.basis[self.used], self.valid))
 
     def sampled(self, along_wall: bool) -> np.ndarray:
         """The true displacement at the SA heights, linear in height between them, (F, n, 3)."""
@@ -154,6 +182,7 @@ def main() -> None:
     print(f"{'ES Err of the mid-ventricular points':62s} endo    mid    epi    all")
     b.row("analysis (SDM-L1+L2, crossing correction)", result.positions)
     b.row("LDM to the raw tracks", b.ldm(paper, ctrl, b.tracked, b.basis[b.used], b.valid))
+    b.per_plane(paper)
     sa_true = np.where(b.on_sa[None, :, None], b.true_ctrl, b.tracked)
     b.row("LDM, SA tracks replaced by the truth", b.ldm(paper, ctrl, sa_true, b.basis[b.used],
                                                         b.valid))
@@ -173,8 +202,8 @@ def main() -> None:
           b.ldm(radial, ctrl, b.true[:, ctrl]))
     embedded = b.analysis(radial)
     b.row("radial embedding: analysis (SDM-L1+L2, crossing correction)", embedded)
-    print(f"ES median position error: analysis {b.es_error(result.positions):.4f} mm, "
-          f"radial embedding {b.es_error(embedded):.4f} mm")
+    print(f"ES median position error, mm (per fifth from the apex): analysis "
+          f"{b.es_error(result.positions)}, radial embedding {b.es_error(embedded)}")
 
 
 if __name__ == "__main__":
