@@ -13,7 +13,7 @@ from sdm_logic import (
     SparseDeformableModel,
 )
 from sdm_logic.graph import build_graph
-from sdm_logic.solver.system import build_D, build_K
+from sdm_logic.solver.system import NormalSystem, build_D, build_K
 
 METHODS = ["ldm", "l1", "l1l2"]
 
@@ -68,6 +68,31 @@ def test_global_affine_is_in_null_space_of_K(rng):
     sdm = SparseDeformableModel(pts)
     T = np.tile(rng.normal(size=(4, 3)), (len(pts), 1))
     assert np.abs(sdm.K @ T).max() < 1e-12
+
+
+def test_transforms_of_a_wider_embedding(rng):
+    """Transforms acting on ``(x, e_r, 1)`` (6 columns): Eq. 1 edge by edge, and LDM
+    reproduces a radial thickening ``c e_r`` plus an affine motion at every point (it is
+    affine in the embedding, so free of internal energy)."""
+    pts = shell_points(rng, 300)
+    graph = build_graph(pts, neighbors=12)
+    e_r = pts[:, :2] / np.linalg.norm(pts[:, :2], axis=1)[:, None]
+    xi = np.column_stack([pts / 2.0, e_r, np.ones(len(pts))])
+    K = build_K(xi, graph)
+    T = rng.normal(size=(6 * len(pts), 3))
+    blocks = T.reshape(len(pts), 6, 3)
+    expected = sum(
+        w**2 * np.sum((blocks[i].T @ xi[i] - blocks[j].T @ xi[i]) ** 2)
+        for (i, j), w in zip(graph.edges[:200], graph.weights[:200], strict=True)
+    )
+    assert np.isclose(np.sum((K[:200] @ T) ** 2), expected, rtol=1e-12)
+    assert np.allclose(build_D(xi) @ T, np.einsum("na,nad->nd", xi, blocks))
+    u = affine_map(pts) - pts + 0.2 * np.column_stack([e_r, np.zeros(len(pts))])
+    assert np.abs(K @ np.tile(np.linalg.lstsq(xi, u, rcond=None)[0], (len(pts), 1))).max() < 1e-9
+    idx = rng.choice(len(pts), 60, replace=False)
+    system = NormalSystem(K, xi, idx, None, lam=1.0, ridge=1e-11)
+    fitted = system.displacements(u[idx].reshape(-1, 1))[0]
+    assert np.abs(fitted - u).max() < 1e-6
 
 
 # --------------------------------------------------------------------------- acceptance 1
