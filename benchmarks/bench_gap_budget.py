@@ -10,8 +10,9 @@ all, for fields that each remove one source of error from the one above:
 
 - the analysis as it runs (SDM-L1+L2, second fit to the tag-line crossings);
 - LDM to the raw tracks (no sparse errors, no crossing correction);
-- per plane, the slope of the ES radial displacement of its tracks against the ED
-  radius (and the true one), and LDM with only its tracks replaced by the truth;
+- per plane, the slope of the ES radial displacement against the ED radius of its
+  tracks / the apparent tag positions / the material points (tracking error, then the
+  through-plane motion), and LDM with only its tracks replaced by the truth;
 - LDM with the SA tracks replaced by the truth (true material positions);
 - LDM to the true positions of every control point, in-plane, then in 3D;
 - LDM to the true 3D positions of every model point inside an SA slice;
@@ -125,8 +126,9 @@ class Budget:
 
     def per_plane(self, sdm) -> None:
         """Per plane: the ES slope of the radial displacement against the ED radius about the
-        long axis over its tracks and in truth, and the LDM fit with only its tracks replaced
-        by the truth."""
+        long axis of its tracks / where the tags appear in the plane
+        (:meth:`~sdm_logic.phantom.Phantom.apparent_inplane`) / the material points, and
+        the LDM fit with only its tracks replaced by the material truth.  Grid-tagged planes."""
         r, tr = self.result, self.result.tracks
         ed, plane = tr.ed_positions[self.used], tr.plane[self.used]
         d = ed - r.model.apex
@@ -137,12 +139,15 @@ class Budget:
             sel = (plane == k) & self.valid[self.es]
             if not sel.any():
                 continue
-            slopes = [np.polyfit(radius[sel], ((x[self.es] - ed) * e_r).sum(axis=1)[sel], 1)[0]
-                      for x in (self.tracked, self.true_ctrl)]
+            seen = self.phantom.apparent_inplane(k, tr.pixels[0, self.used], self.es)
+            apparent = p.geometry.index_to_physical(np.where(sel[:, None], seen, 0.0))
+            sel &= np.isfinite(seen).all(axis=1)
+            slopes = [np.polyfit(radius[sel], ((x - ed) * e_r).sum(axis=1)[sel], 1)[0]
+                      for x in (self.tracked[self.es], apparent, self.true_ctrl[self.es])]
             mixed = np.where((plane == k)[None, :, None], self.true_ctrl, self.tracked)
-            self.row(f"LDM, {p.name} tracks replaced (radial slope {slopes[0]:.2f} of "
-                     f"{slopes[1]:.2f})", self.ldm(sdm, r.model.control_idx, mixed,
-                                                    self.basis[self.used], self.valid))
+            self.row(f"LDM, {p.name} tracks replaced (slope {slopes[0]:.2f} / {slopes[1]:.2f}"
+                     f" / {slopes[2]:.2f})", self.ldm(sdm, r.model.control_idx, mixed,
+                                                      self.basis[self.used], self.valid))
 
     def sampled(self, along_wall: bool) -> np.ndarray:
         """The true displacement at the SA heights, linear in height between them, (F, n, 3)."""
