@@ -68,11 +68,13 @@ def normalize(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 def build_K(vh: np.ndarray, graph: NeighborGraph) -> sp.csr_matrix:
-    """Internal-energy matrix ``K`` of Eq. 1-2, sparse ``(E, 4n)``.
+    """Internal-energy matrix ``K`` of Eq. 1-2, sparse ``(E, d n)``.
 
     Row ``e`` for the directed edge ``(i, j)`` is ``w_ij (v_i^T`` in block ``i``
     ``- v_i^T`` in block ``j)``, so ``(K T)_e = w_ij (T_i - T_j)^T v_i`` and
-    ``||K T||^2`` is Eq. 1.
+    ``||K T||^2`` is Eq. 1.  ``vh`` has ``d`` columns: 4 for the paper's
+    ``(x, 1)``; any other embedding of the points works the same (the
+    benchmarks measure one).
     """
     i, j = graph.edges.T
     n_edges, d = len(i), vh.shape[1]
@@ -86,7 +88,7 @@ def build_K(vh: np.ndarray, graph: NeighborGraph) -> sp.csr_matrix:
 
 
 def build_D(vh: np.ndarray, idx: np.ndarray | None = None) -> sp.csr_matrix:
-    """Position matrix ``D`` (or its control rows ``D_c``), sparse ``(len(idx), 4n)``.
+    """Position matrix ``D`` (or its control rows ``D_c``), sparse ``(len(idx), d n)``.
 
     ``(D T)_r = T_{idx_r}^T v_{idx_r}``: the deformed position of point ``idx_r``.
     """
