@@ -40,8 +40,10 @@ class PhaseField:
             grads += [gi, gj]
         # channels: Re/Im phasor per direction; gradients (d, i/j); amplitudes per direction
         phasors = [c for d in range(self.n_dir) for c in (z[d].real, z[d].imag)]
-        self.channels = np.stack([*phasors, *grads, *pm.amplitude])
         self.shape = pm.phase.shape[1:]
+        # one row of channels per pixel (row-major): a bilinear sample gathers 4 short rows
+        channels = [*phasors, *grads, *pm.amplitude]
+        self._table = np.stack(channels, axis=-1).reshape(-1, len(channels))
         self.pm = pm
 
     def inside(self, x: np.ndarray) -> np.ndarray:
@@ -56,18 +58,19 @@ class PhaseField:
         i = np.clip(x[:, 0], 0, self.shape[1] - 1.000001)
         j = np.clip(x[:, 1], 0, self.shape[0] - 1.000001)
         i0, j0 = np.floor(i).astype(int), np.floor(j).astype(int)
-        fi, fj = i - i0, j - j0
-        c = self.channels
+        fi, fj = (i - i0)[:, None], (j - j0)[:, None]
+        at, cols = j0 * self.shape[1] + i0, self.shape[1]
+        c = self._table
         v = (
-            c[:, j0, i0] * (1 - fi) * (1 - fj)
-            + c[:, j0, i0 + 1] * fi * (1 - fj)
-            + c[:, j0 + 1, i0] * (1 - fi) * fj
-            + c[:, j0 + 1, i0 + 1] * fi * fj
-        )
+            c[at] * (1 - fi) * (1 - fj)
+            + c[at + 1] * fi * (1 - fj)
+            + c[at + cols] * (1 - fi) * fj
+            + c[at + cols + 1] * fi * fj
+        )  # (N, channels)
         n = self.n_dir
-        phase = np.stack([np.arctan2(v[2 * d + 1], v[2 * d]) for d in range(n)], axis=1)
-        grad = v[2 * n : 4 * n].T.reshape(-1, n, 2)
-        return phase, grad, v[4 * n : 5 * n].T
+        phase = np.arctan2(v[:, 1 : 2 * n : 2], v[:, 0 : 2 * n : 2])
+        grad = v[:, 2 * n : 4 * n].reshape(-1, n, 2)
+        return phase, grad, v[:, 4 * n : 5 * n]
 
 
 def limit_steps(step: np.ndarray, nominal: np.ndarray) -> np.ndarray:

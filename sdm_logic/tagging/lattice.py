@@ -246,12 +246,19 @@ def _candidates(
 
 
 def _coherent_amplitude(img: np.ndarray, weight: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """``|sum w (I - mean_w) exp(-i k.x)| / sum w`` for wave vectors ``k`` (C, 2), shape (C,)."""
-    jj, ii = np.nonzero(weight > 0)
-    w = weight[jj, ii]
-    v = img[jj, ii] - np.sum(w * img[jj, ii]) / np.sum(w)
-    phase = np.outer(k[:, 0], ii) + np.outer(k[:, 1], jj)
-    return np.abs(np.exp(-1j * phase) @ (w * v)) / np.sum(w)
+    """``|sum w (I - mean_w) exp(-i k.x)| / sum w`` for wave vectors ``k`` (C, 2), shape (C,).
+
+    The sum over pixels ``(i, j)`` is separable, ``sum_j exp(-i k_j j) sum_i u_ji
+    exp(-i k_i i)`` (``u = w (I - mean_w)``, zero where ``w`` is): one small
+    product instead of an exponential per pixel and wave vector.
+    """
+    w = np.where(weight > 0, weight, 0.0)
+    total = np.sum(w)
+    u = w * (img - np.sum(w * img) / total)
+    rows, cols = img.shape
+    along_i = np.exp(-1j * np.outer(k[:, 0], np.arange(cols)))  # (C, cols)
+    along_j = np.exp(-1j * np.outer(k[:, 1], np.arange(rows)))  # (C, rows)
+    return np.abs(np.einsum("cj,jc->c", along_j, u @ along_i.T)) / total
 
 
 def _without_cavity(mask: np.ndarray) -> np.ndarray:
