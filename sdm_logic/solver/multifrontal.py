@@ -45,13 +45,13 @@ off, and busy-waiting BLAS threads on a loaded machine made the factorization 10
 _BLAS = ThreadpoolController()
 
 
-def limited_blas():
-    """Context manager running BLAS with :data:`BLAS_THREADS` threads.
+def limited_blas(threads: int = BLAS_THREADS):
+    """Context manager running BLAS with ``threads`` (default :data:`BLAS_THREADS`) threads.
 
     Also makes results independent of the caller's thread settings (a threaded
     matrix product may round differently).
     """
-    return _BLAS.limit(limits=BLAS_THREADS, user_api="blas")
+    return _BLAS.limit(limits=threads, user_api="blas")
 
 
 @dataclass

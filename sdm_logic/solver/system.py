@@ -36,12 +36,19 @@ import scipy.sparse as sp
 
 from ..errors import ObservabilityError, ParameterError
 from ..graph import NeighborGraph
-from .multifrontal import NestedDissectionCholesky, Throttle
+from .multifrontal import NestedDissectionCholesky, Throttle, limited_blas
 
 __all__ = ["normalize", "build_K", "build_D", "NormalSystem"]
 
 DENSE_BYTES = 512 * 2**20
 """Memory allowed for the dense response ``G_c`` (bytes)."""
+
+OPERATOR_BLAS_THREADS = 2
+"""BLAS threads of the two large products forming ``H_q`` (a triangular solve with
+``p`` right-hand sides and ``W^T W``, ``q^2 p`` multiply-adds): unlike the many small
+fronts and the iterations' products, one large product per call splits evenly, and two
+threads took it from 11.0 to 5.8 s on the human phantom at load 7 on 2 cores
+(``benchmarks/README.md``)."""
 
 
 def normalize(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -242,9 +249,10 @@ class NormalSystem:
         if self._unseen:
             Y = self._coupling(c, d, self._un_point, self._un_dirs)
             L, lower = self._M
-            W = la.solve_triangular(L, Y.T, lower=lower, trans="T" if not lower else 0,
-                                    check_finite=False)
-            Hq += W.T @ W
+            with limited_blas(OPERATOR_BLAS_THREADS):
+                W = la.solve_triangular(L, Y.T, lower=lower, trans="T" if not lower else 0,
+                                        check_finite=False)
+                Hq += W.T @ W  # numpy's A^T A: a symmetric rank-k update
         self.Hq = Hq
 
     @property
