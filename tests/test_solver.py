@@ -13,7 +13,7 @@ from sdm_logic import (
     SparseDeformableModel,
 )
 from sdm_logic.graph import build_graph
-from sdm_logic.solver.system import _split_product, build_D, build_K
+from sdm_logic.solver.system import build_D, build_K
 
 METHODS = ["ldm", "l1", "l1l2"]
 
@@ -470,11 +470,3 @@ def test_start_must_be_a_fit_of_the_same_frames(rng, problem):
         sdm.fit(idx, np.stack([targets, targets]), system=system, start=single)
     with pytest.raises(ParameterError, match="start must be a Fit"):
         sdm.fit(idx, targets, system=system, start=np.zeros((120, 3)))
-
-
-@pytest.mark.parametrize("rows", [1, 2, 7, 300])
-def test_split_product_equals_the_product(rng, rows):
-    """The two-thread product of the iterations is ``H @ S`` for any row count."""
-    H = rng.normal(size=(rows, 40))
-    S = rng.normal(size=(40, 3))
-    np.testing.assert_allclose(_split_product(H, S), H @ S, rtol=1e-13, atol=1e-13)

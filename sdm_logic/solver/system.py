@@ -29,7 +29,6 @@ Eliminating ``T`` leaves the quadratic ``lam u^T (I - H) u`` in
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.linalg as la
@@ -122,25 +121,6 @@ def _complements(basis: np.ndarray, mask: np.ndarray) -> np.ndarray:
         u, _, _ = np.linalg.svd(proj)
         N[sel, :, : 3 - k] = u[:, :, : 3 - k]
     return N
-
-
-def _split_product(H: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """``H @ S`` as two products of half the rows of ``H``, in two threads.
-
-    One-thread BLAS (:func:`~sdm_logic.solver.multifrontal.limited_blas`) does
-    not split a product of few columns; two threads do, without BLAS's
-    busy-waiting (numpy releases the GIL in a product).  The halves are fixed,
-    so the result does not depend on the machine.
-    """
-    out = np.empty((H.shape[0], S.shape[1]))
-    half = H.shape[0] // 2
-
-    def rows(span: slice) -> None:
-        np.matmul(H[span], S, out=out[span])
-
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        list(pool.map(rows, (slice(0, half), slice(half, None))))
-    return out
 
 
 class NormalSystem:
@@ -349,7 +329,7 @@ class NormalSystem:
     def predict(self, S: np.ndarray) -> np.ndarray:
         """Model observations, (q, r), for observed displacement vectors ``S`` (q, r)."""
         if self.Hq is not None:
-            return _split_product(self.Hq, S)
+            return self.Hq @ S
         _, Hu = self._full_targets(S)
         if self._axis_aligned:
             return Hu.reshape(self.q, -1)
