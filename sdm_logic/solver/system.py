@@ -46,9 +46,10 @@ DENSE_BYTES = 512 * 2**20
 OPERATOR_BLAS_THREADS = 2
 """BLAS threads of the two large products forming ``H_q`` (a triangular solve with
 ``p`` right-hand sides and ``W^T W``, ``q^2 p`` multiply-adds): unlike the many small
-fronts and the iterations' products, one large product per call splits evenly, and two
-threads took it from 11.0 to 5.8 s on the human phantom at load 7 on 2 cores
-(``benchmarks/README.md``)."""
+fronts and the iterations' products, one large call splits evenly.  On 2 cores, measured
+(``benchmarks/README.md``): ``W^T W`` of the human phantom's size 5.8 s against 11.0 s at
+load 7, the whole ``H_q`` 10.1-11.9 s against 11.6-12.3 s at load 5; ``H_q`` changes by
+rounding (9e-19), the fitted positions by 6e-13 mm."""
 
 
 def normalize(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
