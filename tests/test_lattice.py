@@ -20,7 +20,7 @@ from sdm_logic.tagging import (
     parse_tag_options,
     plane_lattice,
 )
-from sdm_logic.tagging.lattice import canonical
+from sdm_logic.tagging.lattice import _coherent_amplitude, canonical
 
 
 def tagged_disc(
@@ -264,3 +264,17 @@ def test_a_small_plane_without_tags_is_left_out_a_large_one_is_refused():
         study_lattices(study(plane(img, labels, "SA0", 0.0), plane(flat, labels, "SA1", 8.0)))
     with pytest.raises(TrackingError, match="no tag set"):
         study_lattices(study(plane(flat, (cap * 2).astype(np.int16), "SA1", 8.0)))
+
+
+def test_coherent_amplitude_equals_the_direct_sum():
+    """The separable sum equals ``|sum w (I - mean_w) exp(-i k.x)| / sum w`` pixel by pixel."""
+    rng = np.random.default_rng(3)
+    img = rng.normal(size=(23, 31))
+    weight = rng.random((23, 31))
+    weight[5:9, 10:20] = 0.0  # a left-out cavity
+    k = rng.uniform(-2.0, 2.0, (5, 2))
+    jj, ii = np.nonzero(weight > 0)
+    w, v = weight[jj, ii], img[jj, ii]
+    v = v - np.sum(w * v) / np.sum(w)
+    direct = [abs(np.sum(w * v * np.exp(-1j * (a * ii + b * jj)))) / np.sum(w) for a, b in k]
+    np.testing.assert_allclose(_coherent_amplitude(img, weight, k), direct, rtol=1e-12)
