@@ -20,7 +20,13 @@ from sdm_logic.tagging import (
     parse_tag_options,
     plane_lattice,
 )
-from sdm_logic.tagging.lattice import canonical, signed_family, signed_targets, wrap
+from sdm_logic.tagging.lattice import (
+    _coherent_amplitude,
+    canonical,
+    signed_family,
+    signed_targets,
+    wrap,
+)
 
 
 def tagged_disc(
@@ -316,3 +322,17 @@ def test_a_grazing_sliver_of_myocardium_is_left_out_not_tracked_as_noise():
         warnings.simplefilter("error")
         tracks = track_study(study, dense_spacing="auto")
     assert set(np.unique(tracks.plane)) == {0}
+
+
+def test_coherent_amplitude_equals_the_direct_sum():
+    """The separable sum equals ``|sum w (I - mean_w) exp(-i k.x)| / sum w`` pixel by pixel."""
+    rng = np.random.default_rng(3)
+    img = rng.normal(size=(23, 31))
+    weight = rng.random((23, 31))
+    weight[5:9, 10:20] = 0.0  # a left-out cavity
+    k = rng.uniform(-2.0, 2.0, (5, 2))
+    jj, ii = np.nonzero(weight > 0)
+    w, v = weight[jj, ii], img[jj, ii]
+    v = v - np.sum(w * v) / np.sum(w)
+    direct = [abs(np.sum(w * v * np.exp(-1j * (a * ii + b * jj)))) / np.sum(w) for a, b in k]
+    np.testing.assert_allclose(_coherent_amplitude(img, weight, k), direct, rtol=1e-12)

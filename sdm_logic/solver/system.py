@@ -36,12 +36,20 @@ import scipy.sparse as sp
 
 from ..errors import ObservabilityError, ParameterError
 from ..graph import NeighborGraph
-from .multifrontal import NestedDissectionCholesky, Throttle
+from .multifrontal import NestedDissectionCholesky, Throttle, limited_blas
 
 __all__ = ["normalize", "build_K", "build_D", "NormalSystem"]
 
 DENSE_BYTES = 512 * 2**20
 """Memory allowed for the dense response ``G_c`` (bytes)."""
+
+OPERATOR_BLAS_THREADS = 2
+"""BLAS threads of the two large products forming ``H_q`` (a triangular solve with
+``p`` right-hand sides and ``W^T W``, ``q^2 p`` multiply-adds): unlike the many small
+fronts and the iterations' products, one large call splits evenly.  On 2 cores, measured
+(``benchmarks/README.md``): ``W^T W`` of the human phantom's size 5.8 s against 11.0 s at
+load 7, the whole ``H_q`` 10.1-11.9 s against 11.6-12.3 s at load 5; ``H_q`` changes by
+rounding (9e-19), the fitted positions by 6e-13 mm."""
 
 
 def normalize(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -244,9 +252,10 @@ class NormalSystem:
         if self._unseen:
             Y = self._coupling(c, d, self._un_point, self._un_dirs)
             L, lower = self._M
-            W = la.solve_triangular(L, Y.T, lower=lower, trans="T" if not lower else 0,
-                                    check_finite=False)
-            Hq += W.T @ W
+            with limited_blas(OPERATOR_BLAS_THREADS):
+                W = la.solve_triangular(L, Y.T, lower=lower, trans="T" if not lower else 0,
+                                        check_finite=False)
+                Hq += W.T @ W  # numpy's A^T A: a symmetric rank-k update
         self.Hq = Hq
 
     @property
