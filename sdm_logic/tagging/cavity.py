@@ -78,10 +78,7 @@ def complete_to_cavity(
     if abs(b - m) < _CONTRAST * noise / (2 * np.sqrt(np.pi) * sigma):
         return certainty
     near = hole & (dist <= reach)
-    rim = myo & (ndimage.distance_transform_edt(~hole) <= spacing)
-    fraction = _myocardium_fraction(img, sigma, hole, near | rim, b, m)
-    blood_side = rim & (fraction < 0.5)
-    return np.where(blood_side, np.minimum(certainty, fraction), np.maximum(certainty, fraction))
+    return np.maximum(certainty, _myocardium_fraction(img, sigma, hole, near, b, m))
 
 
 def _myocardium_fraction(image, sigma, hole, near, blood, myo) -> np.ndarray:
