@@ -15,7 +15,13 @@ and once with each of the two inputs of the local tag fits
 - ``wave vectors``: the deformation gradient of the neighboring tracks (which
   gives the fits' wave vectors ``K_0 F^-1``) replaced by the gradient of
   :meth:`Phantom.apparent_inplane` (the true in-plane motion of the tags);
-- ``both``.
+- ``both``;
+
+and, to place the cause, with the local fits left out (``no local fits``: the
+tag points alone, the dense tracks invalid), without the cavity completion
+(``no cavity``), and with the true certainty and the wave vectors fitted to the
+image from frame 1 on (``image waves``: the hand-off's
+:meth:`LocalTagFit.wavevectors`).
 
 Per plane and variant it prints, for the tracks of the infarct sector
 (contractility < 0.6 at ED) and of normal tissue (> 0.95), the slope of the
@@ -23,7 +29,7 @@ in-plane radial displacement (about the plane's ED track centroid) against the
 ED radius, mm/mm, of the tracks and of the apparent truth at the same ED pixels,
 and the median radial error (tracked - apparent, mm, + outward) per quarter of
 the true wall (0 endo .. 1 epi).  The frame is end-systole unless ``--frame``.
-About 15 s per plane and variant.
+A few seconds per plane and variant.
 """
 
 from __future__ import annotations
@@ -38,11 +44,12 @@ from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.tagging import track_plane
 from sdm_logic.tagging import tracking as tracking_mod
 from sdm_logic.tagging.geometry import study_lattices
-from sdm_logic.tagging.refine import DenseRefiner
+from sdm_logic.tagging.refine import _WAVE_SIGMA_TAGS, DenseRefiner, LocalTagFit
 
 QUARTERS = (0.0, 0.25, 0.5, 0.75)
 SECTORS = (("infarct", lambda a: a < 0.6), ("normal", lambda a: a > 0.95))
-VARIANTS = ("as run", "certainty", "wave vectors", "both")
+VARIANTS = ("as run", "certainty", "wave vectors", "both", "no local fits", "no cavity",
+            "image waves")
 
 
 def true_certainty(phantom, tracker, frame: int) -> np.ndarray:
@@ -65,6 +72,15 @@ def true_inverse_gradients(phantom, plane_index: int, refiner, lo, frame: int):
     return sane, np.linalg.inv(np.where(sane[:, None, None], grad, np.eye(2)))
 
 
+def image_wave_init(init):
+    """``DenseRefiner.__init__`` that fits the wave vectors to every frame from the start."""
+    def wrapped(refiner, *args, **kwargs):
+        init(refiner, *args, **kwargs)
+        spacing = float(np.mean(2 * np.pi / np.hypot(*refiner.nominal.T)))
+        refiner.wave_fit = LocalTagFit(_WAVE_SIGMA_TAGS * spacing)
+    return wrapped
+
+
 def tracked(phantom, lattices, plane_index: int, variant: str):
     """The plane's ControlTracks with the variant's truth substituted."""
     plane = phantom.study.planes[plane_index]
@@ -77,7 +93,7 @@ def tracked(phantom, lattices, plane_index: int, variant: str):
 
     with ExitStack() as stack:
         stack.enter_context(mock.patch.object(tracking_mod._PlaneTracker, "step", recording_step))
-        if variant in ("certainty", "both"):
+        if variant in ("certainty", "both", "image waves"):
             stack.enter_context(mock.patch.object(
                 tracking_mod._PlaneTracker, "_fit_certainty",
                 lambda tracker, t: true_certainty(phantom, tracker, t)))
@@ -86,6 +102,15 @@ def tracked(phantom, lattices, plane_index: int, variant: str):
                 DenseRefiner, "_inverse_gradients",
                 lambda refiner, _: true_inverse_gradients(
                     phantom, plane_index, refiner, state["tracker"].lo, state["t"])))
+        if variant == "no local fits":
+            stack.enter_context(mock.patch.object(tracking_mod, "DenseRefiner",
+                                                  lambda *args, **kwargs: None))
+        if variant == "no cavity":
+            stack.enter_context(mock.patch.object(tracking_mod, "complete_to_cavity",
+                                                  lambda image, certainty, *args: certainty))
+        if variant == "image waves":
+            stack.enter_context(mock.patch.object(DenseRefiner, "__init__",
+                                                  image_wave_init(DenseRefiner.__init__)))
         return track_plane(plane.images, plane.labels == phantom.study.myocardium_label,
                            plane.geometry, lattice=lattices[plane.name], dense_spacing="auto",
                            plane_index=plane_index, name=plane.name)
@@ -123,6 +148,7 @@ def main() -> None:
     ap.add_argument("--planes", nargs="+", default=["SA2", "SA3"])
     ap.add_argument("--severity", type=float, default=0.6)
     ap.add_argument("--frame", type=int, default=None)
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     args = ap.parse_args()
     params = PhantomParameters.preset("mouse", infarct=True, infarct_severity=args.severity)
     phantom = simulate(params, seed=args.seed)
@@ -132,10 +158,10 @@ def main() -> None:
     print(f"frame {frame}; sector, tracks, radial slope tracks / apparent truth, "
           "radial error (mm) by wall quarter endo..epi")
     for name in args.planes:
-        for variant in VARIANTS:
+        for variant in args.variants:
             tracks = tracked(phantom, lattices, names.index(name), variant)
             for row in sector_rows(phantom, tracks, names.index(name), frame):
-                print(f"{name} {variant:12s} {row}")
+                print(f"{name} {variant:13s} {row}")
 
 
 if __name__ == "__main__":
