@@ -20,6 +20,7 @@ from sdm_logic.tagging import (
     parse_tag_options,
     plane_lattice,
 )
+from sdm_logic.tagging.geometry import SMALL_PLANE_CELLS
 from sdm_logic.tagging.lattice import (
     _coherent_amplitude,
     canonical,
@@ -310,7 +311,7 @@ def test_a_grazing_sliver_of_myocardium_is_left_out_not_tracked_as_noise():
     img, mask = tagged_disc(spacing=7.0, angles=(30.0, 120.0), snr=15.0)
     rows, cols = np.indices(mask.shape)
     sliver = mask & ((rows + cols) % 2 == 0)  # a checkerboard: no pixel survives the erosion
-    assert sliver.sum() > 4 * 7.0**2  # not small by its area alone
+    assert sliver.sum() > SMALL_PLANE_CELLS * 7.0**2  # not small by its area alone
 
     def plane(lab, name, z):
         geo = PlaneGeometry(np.array([0.0, 0.0, z]), np.eye(3), (1.0, 1.0), 1.0)

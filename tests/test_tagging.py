@@ -299,6 +299,7 @@ def _spamm_image(phase, f):
 
 
 def test_local_fit_wavevectors_of_a_deformed_grid(deformed_grid):
+    """LocalTagFit.wavevectors recovers the wave vectors of a deformed grid from K_0."""
     g = deformed_grid
     k, pts, band = g["k"], g["pts"], g["band"].astype(float)
     image = _grid_image(g["x"] @ k.T + g["offset"], g["x"])

@@ -19,6 +19,7 @@ model's matrices: 3-4x faster factorization, 2-2.5x faster many-column solves
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,7 +46,7 @@ off, and busy-waiting BLAS threads on a loaded machine made the factorization 10
 _BLAS = ThreadpoolController()
 
 
-def limited_blas(threads: int = BLAS_THREADS):
+def limited_blas(threads: int = BLAS_THREADS) -> contextlib.AbstractContextManager:
     """Context manager running BLAS with ``threads`` (default :data:`BLAS_THREADS`) threads.
 
     Also makes results independent of the caller's thread settings (a threaded

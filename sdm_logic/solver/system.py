@@ -28,6 +28,7 @@ Eliminating ``T`` leaves the quadratic ``lam u^T (I - H) u`` in
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 
 import numpy as np
@@ -43,7 +44,7 @@ __all__ = ["normalize", "build_K", "build_D", "NormalSystem"]
 DENSE_BYTES = 512 * 2**20
 """Memory allowed for the dense response ``G_c`` (bytes)."""
 
-OPERATOR_BLAS_THREADS = 2
+OPERATOR_BLAS_THREADS = min(2, os.cpu_count() or 1)
 """BLAS threads of the two large products forming ``H_q`` (a triangular solve with
 ``p`` right-hand sides and ``W^T W``, ``q^2 p`` multiply-adds): unlike the many small
 fronts and the iterations' products, one large call splits evenly.  On 2 cores, measured
@@ -137,10 +138,12 @@ class NormalSystem:
 
     Parameters
     ----------
-    K : sparse (E, 4n)
+    K : sparse (E, d n)
         Internal-energy matrix.
-    vh : ndarray of shape (n, 4)
-        Normalized homogeneous coordinates.
+    vh : ndarray of shape (n, d)
+        Normalized homogeneous coordinates (``d = 4``: ``(x, 1)``; a wider
+        embedding keeps the point's coordinates ``x`` in its first three
+        columns).
     control_idx : ndarray of shape (m,)
         Control point indices.
     basis : ndarray of shape (m, 3, k) or None
@@ -214,7 +217,7 @@ class NormalSystem:
             self._form_observation_operator()
 
     def _solve(self, b: np.ndarray) -> np.ndarray:
-        """Solve ``A x = b`` for ``b`` of shape (4n, r)."""
+        """Solve ``A x = b`` for ``b`` of shape (d n, r): d = 4 for the paper's transforms."""
         return self._factor.solve(b)
 
     def _prepare_unseen(self, basis: np.ndarray) -> None:
@@ -344,12 +347,12 @@ class NormalSystem:
         return np.moveaxis(X.reshape(self.n, 3, S.shape[1]), 2, 0)
 
     def transforms(self, S: np.ndarray) -> np.ndarray:
-        """Displacement transforms ``T - T_id`` in normalized coordinates, (r, 4n, 3)."""
+        """Displacement transforms ``T - T_id`` in normalized coordinates, (r, d n, 3)."""
         t = self._transform_columns(S)
         return np.moveaxis(t.reshape(-1, 3, S.shape[1]), 2, 0)
 
     def _transform_columns(self, S: np.ndarray) -> np.ndarray:
-        """The fitted transforms (4n, 3r) of observed displacement vectors ``S`` (q, r)."""
+        """The fitted transforms (d n, 3r) of observed displacement vectors ``S`` (q, r)."""
         u, _ = self._full_targets(S)
         return self._solve(self.lam * (self.Dc.T @ u.reshape(self.m, 3 * S.shape[1])))
 

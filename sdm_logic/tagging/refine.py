@@ -47,7 +47,7 @@ MAX_JUMP_TAGS = 0.3
 """Default ``max_jump`` of :class:`DenseRefiner`: a point's largest correction, tag spacings."""
 _RIDGE = 1e-6  # relative to the mean diagonal of the normal matrix
 _WAVE_SIGMA_TAGS = 0.8  # window of the wave-vector fits after a hand-off, its family's spacings
-_WAVE_ITERATIONS = 2
+_WAVE_ITERATIONS = 2  # Gauss-Newton steps of the wave-vector fits (each from the last)
 _WAVE_MAX_CHANGE = 0.4  # a fitted wave vector further from the deformation's (relative) is not used
 
 
@@ -122,7 +122,7 @@ class LocalTagFit:
 
     def wavevectors(
         self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray,
-        n_iter: int = 2,
+        n_iter: int = _WAVE_ITERATIONS,
     ) -> np.ndarray:
         """Local wave vectors fitted to the image around points ``x``, starting from ``k``.
 
@@ -145,15 +145,18 @@ class LocalTagFit:
         Returns
         -------
         ndarray of shape (N, 2, 2)
-            Fitted wave vectors, rad/pixel; NaN where a fit had no tag amplitude.
+            Fitted wave vectors, rad/pixel; NaN where a fit had no tag amplitude
+            or its window too little myocardium (the fit would see blood and
+            background there).
         """
         k = np.array(k, float)
         for _ in range(n_iter):
-            coef, _ = self._solve(image, certainty, x, k, None, slopes=True)
+            coef, support = self._solve(image, certainty, x, k, None, slopes=True)
             c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]
             g = (coef[:, 11:19:2] - 1j * coef[:, 12:19:2]).reshape(-1, 2, 2)  # [n, axis]
             with np.errstate(divide="ignore", invalid="ignore"):
                 k += np.imag(g / c[..., None])
+            k[~support] = np.nan
         return k
 
     def _solve(self, image, certainty, x, k, dk, *, slopes: bool):

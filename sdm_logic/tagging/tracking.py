@@ -290,9 +290,10 @@ class _PlaneTracker:
         # no response at all (an ED myocardium the eroded certainty leaves empty) is no contrast
         with np.errstate(divide="ignore", invalid="ignore"):
             self.conf[0] = np.nan_to_num(np.clip(np.min(amp_c / self.amp_ref, axis=1), 0, 1))
-            self.snr[0] = np.nan_to_num(np.min(amp_c, axis=1) / _sample(noise, self.xc[0]))
-            self.snr_dense = [float(np.nan_to_num(np.median(
-                np.min(field.sample(dense)[2], axis=1) / _sample(noise, dense))))]
+            self.snr[0] = np.nan_to_num(np.min(amp_c, axis=1) / _sample(noise, self.xc[0]),
+                                        nan=0.0, posinf=np.inf)
+            self.snr_dense = [float(np.median(np.nan_to_num(
+                np.min(field.sample(dense)[2], axis=1) / _sample(noise, dense), nan=0.0)))]
         if np.median(self.snr[0]) < opt.min_tag_snr:
             raise TrackingError(
                 f"{self.name}: the ED myocardium shows no tag contrast (median tag amplitude "
