@@ -145,18 +145,18 @@ class LocalTagFit:
         Returns
         -------
         ndarray of shape (N, 2, 2)
-            Fitted wave vectors, rad/pixel; NaN where a fit had no tag amplitude
-            or its window too little myocardium (the fit would see blood and
-            background there).
+            Fitted wave vectors, rad/pixel; NaN where a fit had no tag amplitude.
+            A window with too little myocardium is fitted as well (the refiner
+            takes the median over a point's neighbors and keeps its start where
+            that changes a row by more than ``_WAVE_MAX_CHANGE``).
         """
         k = np.array(k, float)
         for _ in range(n_iter):
-            coef, support = self._solve(image, certainty, x, k, None, slopes=True)
+            coef, _ = self._solve(image, certainty, x, k, None, slopes=True)
             c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]
             g = (coef[:, 11:19:2] - 1j * coef[:, 12:19:2]).reshape(-1, 2, 2)  # [n, axis]
             with np.errstate(divide="ignore", invalid="ignore"):
                 k += np.imag(g / c[..., None])
-            k[~support] = np.nan
         return k
 
     def _solve(self, image, certainty, x, k, dk, *, slopes: bool):
