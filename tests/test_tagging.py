@@ -591,3 +591,22 @@ def test_tracking_reports_every_frame_and_cancels_mid_plane(annulus):
     with pytest.raises(CancelledError, match="frame 3"):
         track_plane(annulus["images"], annulus["mask"], _geometry(), progress=progress)
     assert seen == [(1, 19), (2, 19), (3, 19)]
+
+
+def test_saturation_tags_over_a_bright_blood_pool_never_hand_off():
+    """Saturation tags have no signed SPAMM family.  In an apical mouse slice whose faded
+    tags (SNR 20 at ED) lie over a bright, untagged blood pool, the signed family's filters
+    reach the hand-off's SNR rule on the anatomy alone (seed 0: frame 16, without the
+    coherence rule 0.67 of the late tracks valid instead of 0.95); its phases do not follow
+    the ED lattice, so the tracker keeps the tags: its tracks equal those of a tracker
+    without hand-off."""
+    phantom_mod = pytest.importorskip("sdm_logic.phantom")
+    params = phantom_mod.PhantomParameters(n_sa=1, sa_base_offset=4.9, la_angles_deg=(),
+                                           snr=20.0, supersampling=2, slice_samples=3)
+    ph = phantom_mod.simulate(params, seed=0)
+    plane = ph.study.planes[0]
+    mask = plane.labels == ph.study.myocardium_label
+    tracks = [track_plane(plane.images, mask, plane.geometry, dense_spacing="auto",
+                          options=TrackingOptions(handoff=handoff)) for handoff in (True, False)]
+    np.testing.assert_array_equal(tracks[0].positions, tracks[1].positions)
+    assert tracks[0].valid[15:].mean() > 0.9
