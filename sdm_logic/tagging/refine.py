@@ -396,7 +396,7 @@ class DenseRefiner:
         neighbors; ``k`` is kept where that is not finite or changes a row by more
         than ``_WAVE_MAX_CHANGE`` of its length.
         """
-        fitted = self.wave_fit.wavevectors(image, certainty, x, k, n_iter=_WAVE_ITERATIONS)
+        fitted = self.wave_fit.wavevectors(image, certainty, x, k)
         fitted = np.nanmedian(np.where(self.use[..., None, None], fitted[self.nbr], np.nan),
                               axis=1)
         change = np.linalg.norm(fitted - k, axis=2) / np.linalg.norm(k, axis=2)

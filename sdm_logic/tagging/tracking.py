@@ -365,19 +365,18 @@ class _PlaneTracker:
         cert = self._moving_certainty(xd[t]) if opt.masked else None
         field = PhaseField(filt(self.frames[t], cert))
         noise = filt.noise_amplitude(self.sigma[t], cert)
-        snr = np.median(np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t]))
+        phase_d, _, amp_d = field.sample(xd[t])
+        snr = np.median(np.min(amp_d, axis=1) / _sample(noise, xd[t]))
         if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
-        tgt_d, coherence = signed_targets(self.tgt_d, a, field.sample(xd[t])[0], self.dense,
-                                          self.k)
+        tgt_d, coherence = signed_targets(self.tgt_d, a, phase_d, self.dense, self.k)
         if coherence.min() < _HANDOFF_COHERENCE:
             return
-        n_tag = self.n_tag
-        self.tgt_c = signed_targets(self.tgt_c, a, field.sample(self.xc[t, :n_tag])[0],
-                                    self.ctrl, self.k)[0]
+        phase_c, _, amp_c = field.sample(self.xc[t, :self.n_tag])
+        self.tgt_c = signed_targets(self.tgt_c, a, phase_c, self.ctrl, self.k)[0]
         self.tgt_d, self.handoff, self.k, self.filt = tgt_d, t, k, filt
         self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
-        self.amp_ref = np.median(field.sample(self.xc[t, :n_tag])[2], axis=0)
+        self.amp_ref = np.median(amp_c, axis=0)
         if self.refiner is not None:
             self.refiner.hand_off(k, a, self.frames[t], self._fit_certainty(t), self.xc[t])
 
