@@ -299,6 +299,29 @@ def test_signed_targets_follow_the_ed_lattice_not_the_noisy_measurement(n_sets):
     assert np.all(incoherent < 0.1)
 
 
+def test_signed_targets_leave_out_points_that_were_not_measured():
+    """Points without a measurement (NaN: a window the fit cannot see) neither move the one
+    offset nor dilute the coherence: the targets and coherence are those of the measured
+    points alone, where their rows replaced by arbitrary phases lower the coherence."""
+    rng = np.random.default_rng(1)
+    k = 2 * np.pi / 7.0 * np.array([[np.cos(0.4), np.sin(0.4)], [-np.sin(0.4), np.cos(0.4)]])
+    positions = rng.uniform(0, 60, size=(2000, 2))
+    unwrapped = positions @ k.T + 1.0 + rng.normal(0, 0.2, size=(2000, 2))
+    _, a = signed_family(k)
+    measured = wrap(unwrapped @ a.T / 2 + rng.normal(0, 0.5, size=(2000, 2)))
+    seen = rng.random(2000) > 0.4
+    alone, alone_coherence = signed_targets(wrap(unwrapped[seen]), a, measured[seen],
+                                            positions[seen], k)
+    partial = np.where(seen[:, None], measured, np.nan)
+    targets, coherence = signed_targets(wrap(unwrapped), a, partial, positions, k)
+    assert np.all(np.isfinite(targets))
+    assert np.abs(wrap(targets[seen] - alone)).max() < 1e-9
+    assert np.allclose(coherence, alone_coherence, atol=1e-12)
+    garbage = np.where(seen[:, None], measured, rng.uniform(-np.pi, np.pi, measured.shape))
+    assert np.all(signed_targets(wrap(unwrapped), a, garbage, positions, k)[1]
+                  < coherence - 0.2)
+
+
 def test_a_grazing_sliver_of_myocardium_is_left_out_not_tracked_as_noise():
     """A slice grazing the base labels scattered partial-volume pixels over many tag cells but
     leaves the filters (which erode the myocardium by a pixel) nothing: its tags cannot be

@@ -548,6 +548,10 @@ def test_human_stripe_plane_stays_on_the_material_through_the_handoff():
     assert valid.mean(axis=1).min() > 0.9
     seen = np.isfinite(err)
     assert np.median(err[seen]) < 0.3 and np.percentile(err[seen], 90) < 1.2
+    kept = track_plane(plane.images, plane.labels == ph.study.myocardium_label, plane.geometry,
+                       dense_spacing="auto", plane_index=n,
+                       options=TrackingOptions(handoff=False)).valid[frames[0]:frames[-1] + 1]
+    assert kept.mean(axis=1).min() < 0.85  # the hand-off happened: the faded stripes lose points
 
 
 def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
@@ -610,3 +614,28 @@ def test_saturation_tags_over_a_bright_blood_pool_never_hand_off():
                           options=TrackingOptions(handoff=handoff)) for handoff in (True, False)]
     np.testing.assert_array_equal(tracks[0].positions, tracks[1].positions)
     assert tracks[0].valid[15:].mean() > 0.9
+
+
+def test_stripe_pixels_are_spread_along_the_stripes_by_their_motion_across():
+    """A stripe plane's tracked pixels are copied along the stripes (never across them) in
+    half-pixel steps out to the median motion they made across the stripes: the reach of the
+    plane's motion, which the stripes do not observe along themselves."""
+    from sdm_logic.tagging.tracking import _spread_along
+
+    rng = np.random.default_rng(3)
+    normal = 0.9 * np.array([np.cos(0.7), np.sin(0.7)])  # any length
+    across = normal / np.linalg.norm(normal)
+    along = np.array([-across[1], across[0]])
+    points = rng.uniform(0, 50, size=(40, 2))
+    motion = rng.uniform(0.5, 3.5, size=40) * rng.choice([-1.0, 1.0], size=40)
+    moved = motion[:, None] * across + rng.normal(0, 5.0, size=40)[:, None] * along
+    reach = np.median(np.abs(motion))
+    spread = _spread_along(points, moved, normal).reshape(-1, 40, 2)
+    shift = spread - points[None]
+    assert np.abs(shift @ across).max() < 1e-12  # nothing moves across the stripes
+    steps = np.unique(np.round(shift @ along, 9), axis=0)
+    assert np.all(np.ptp(steps, axis=1) < 1e-9)  # each copy shifts every point alike
+    offsets = np.sort(steps[:, 0])
+    assert offsets[0] == -offsets[-1] and reach - 0.25 <= offsets[-1] <= reach + 0.25
+    assert np.allclose(np.diff(offsets), 0.5) and 0.0 in offsets
+    assert np.array_equal(_spread_along(points, 0.0 * moved, normal), points)

@@ -176,7 +176,8 @@ def signed_targets(
         From :func:`signed_family`.
     measured : ndarray of shape (N, D)
         Their signed-family phases measured once (any frame, at the points'
-        tracked positions), rad.
+        tracked positions), rad; NaN where not measured (left out of the
+        offset and the coherence).
     positions : ndarray of shape (N, 2)
         The points' ED positions, pixels.
     k : ndarray of shape (D, 2)
@@ -194,11 +195,13 @@ def signed_targets(
     linear = np.asarray(positions, float) @ np.asarray(k, float).T
     c = np.angle(np.mean(np.exp(1j * (phi - linear)), axis=0))
     pred = (linear + c + wrap(phi - linear - c)) @ a.T / 2
-    diff = np.exp(1j * (measured - pred))
+    seen = np.isfinite(measured)
+    diff = np.where(seen, np.exp(1j * np.where(seen, measured - pred, 0.0)), 0.0)
+    count = np.maximum(seen.sum(axis=0), 1)
     # the offset modulo pi from the doubled differences (robust to a point off by a half
     # period), then the global sign from the differences themselves
-    offset = np.angle(np.mean(diff ** 2, axis=0)) / 2
-    mean = np.mean(diff * np.exp(-1j * offset), axis=0)
+    offset = np.angle(np.sum(diff ** 2, axis=0)) / 2
+    mean = np.sum(diff * np.exp(-1j * offset), axis=0) / count
     offset = offset + np.pi * (mean.real < 0)
     return wrap(pred + offset), np.abs(mean)
 

@@ -371,8 +371,8 @@ class DenseRefiner:
         current ones (:func:`~sdm_logic.tagging.lattice.signed_family`); the
         points' targets follow from their ED targets unwrapped along the ED
         lattice, with the one global offset resolved by the new family's phases
-        fitted at ``positions`` (N, 2) in ``image``
-        (:func:`~sdm_logic.tagging.lattice.signed_targets`).
+        fitted at ``positions`` (N, 2) in ``image`` where the window holds
+        enough myocardium (:func:`~sdm_logic.tagging.lattice.signed_targets`).
         """
         old = self.nominal
         old_spacing = float(np.mean(2 * np.pi / np.hypot(*old.T)))
@@ -383,8 +383,9 @@ class DenseRefiner:
         self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))
         self.k = self.k0 @ inv
         measured, _, support = self.fit(image, certainty, positions, self.k)
-        self.target = signed_targets(self.target, a, measured, self.points, old)[0]
         self.ok = self.ok & support & sane
+        measured[~self.ok] = np.nan  # only points the fit sees resolve the offset
+        self.target = signed_targets(self.target, a, measured, self.points, old)[0]
         self.max_jump *= new_spacing / old_spacing
 
     def _image_wavevectors(
