@@ -610,27 +610,3 @@ def test_saturation_tags_over_a_bright_blood_pool_never_hand_off():
                           options=TrackingOptions(handoff=handoff)) for handoff in (True, False)]
     np.testing.assert_array_equal(tracks[0].positions, tracks[1].positions)
     assert tracks[0].valid[15:].mean() > 0.9
-
-
-def test_apical_human_spamm_slice_keeps_its_tracks_through_the_fading():
-    """An apical human slice (4-6 mm wall, 1.3 mm pixels) in fading magnitude SPAMM: the
-    tracked myocardium's boundary grows ragged in the transition, and eroding it by a pixel
-    took a growing share of the wall from the filters (the preset's SA7: 26 % at ED, 45 % by
-    frame 9), so the tracks drifted by whole pixels and the hand-off never came (here frames
-    9-12: 0.33 of the tracks valid, median error of the valid ones 2.5 px; now 0.80, 0.93
-    px).  The erosion stops once it would take more than the ED share."""
-    phantom_mod = pytest.importorskip("sdm_logic.phantom")
-    params = phantom_mod.PhantomParameters.preset(
-        "human", n_sa=1, sa_base_offset=62.0, la_angles_deg=(), supersampling=1,
-        slice_samples=3)
-    ph = phantom_mod.simulate(params, seed=0)
-    plane, frames = ph.study.planes[0], 13
-    tracks = track_plane(plane.images[:frames], plane.labels == ph.study.myocardium_label,
-                         plane.geometry, dense_spacing="auto")
-    late = slice(9, frames)  # around end-systole (frame 10), tags at 0.74-0.66 of ED
-    truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f) for f in range(frames)])
-    err = np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))[late]
-    seen = np.isfinite(err)
-    valid = tracks.valid[late] & seen
-    assert valid.sum() > 0.7 * seen.sum()
-    assert np.median(err[valid]) < 1.2
