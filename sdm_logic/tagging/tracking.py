@@ -222,8 +222,6 @@ class _PlaneTracker:
         self.sigma = [noise_sigma(frame) for frame in self.frames]  # image noise per frame
         self.dense = np.argwhere(cm)[:, ::-1].astype(float)
         self.handoff: int | None = None  # frame from which the signed family is tracked
-        # erosion of the moving certainty, and the (kept, all) pixel counts of the ED one
-        self.erosion, self.ed_counts = opt.mask_erosion, None
         self._setup_ed()
 
     def _filter(self, k: np.ndarray) -> GaborFilter:
@@ -385,28 +383,10 @@ class _PlaneTracker:
     def _moving_certainty(self, points: np.ndarray) -> np.ndarray:
         """Myocardium weights (rows, cols) of the Gabor filters from the tracked dense pixels
         ``points`` (N, 2) of a frame, eroded by ``mask_erosion``; stripe planes spread them
-        along the stripes (:func:`_spread_along`), grid planes track both directions.
-
-        The erosion removes the partial-volume rim of the ED myocardium, a share of it the
-        ED call measures.  Once eroding a frame's tracked myocardium would remove more than
-        that share, its boundary is ragged (tracking jitter, not partial volume) and the
-        erosion takes wall the filters need: the plane is filtered without erosion from
-        then on (an apical human slice in fading magnitude SPAMM otherwise loses most of
-        its tracks, benchmarks/README.md).
-        """
+        along the stripes (:func:`_spread_along`), grid planes track both directions."""
         if len(self.k) == 1:
             points = _spread_along(points, points - self.dense, self.k[0])
-        full = _certainty(points, self.cm.shape, _REACH)
-        if self.erosion <= 0:
-            return full
-        eroded = (ndimage.distance_transform_edt(full) > self.erosion).astype(float)
-        counts = (int(eroded.sum()), int(full.sum()))
-        if self.ed_counts is None:
-            self.ed_counts = counts
-        elif counts[0] * self.ed_counts[1] < self.ed_counts[0] * counts[1]:
-            self.erosion = 0.0  # keeps less than the ED share
-            return full
-        return eroded
+        return _certainty(points, self.cm.shape, _REACH, self.opt.mask_erosion)
 
     def _fit_certainty(self, t: int) -> np.ndarray:
         """Myocardium weights (rows, cols) of the local tag fits in frame ``t``: the tracked
