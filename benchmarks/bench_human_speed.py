@@ -7,13 +7,11 @@ Writes the human phantom (``sdm phantom --preset human``: 10 SA + 3 LA planes x
 under ``/usr/bin/time -v`` (when present) and prints per run the stages of
 ``summary.json`` ``timing_s``, "other" (wall minus the stages: reading, writing
 the outputs and figures, imports), the wall time and the peak memory, then the
-medians.  Where the model and the factorization run while the frames are
-tracked (``timing_s`` has ``waiting``, the wait for them after the tracking),
-"other" is the wall minus tracking, waiting, motion and strain.  ``--other``
-names a second checkout (e.g. the commit before a change): its runs interleave
-with this one's (this, other, this, ...), so that a shared machine's load hits
-both alike, and the ratios of the medians (this / other) are printed per stage.
-Each checkout's ``sdm_logic`` is imported from its own folder.
+medians.  ``--other`` names a second checkout (e.g. the commit before a
+change): its runs interleave with this one's (this, other, this, ...), so that
+a shared machine's load hits both alike, and the ratios of the medians
+(this / other) are printed per stage.  Each checkout's ``sdm_logic`` is
+imported from its own folder.
 """
 
 from __future__ import annotations
@@ -29,9 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-STAGES = ("tracking", "model", "factorization", "waiting", "motion", "strain")
-CONCURRENT = ("model", "factorization")
-"""Stages that run during the tracking where ``timing_s`` has ``waiting``."""
+STAGES = ("tracking", "model", "factorization", "motion", "strain")
 CLI = "import sys; from sdm_logic.cli import main; sys.exit(main())"
 
 
@@ -60,8 +56,7 @@ def _run(checkout: Path, phantom: Path, out: Path) -> dict[str, float]:
     )
     timing = json.loads((out / "summary.json").read_text())["timing_s"]
     row = {s: float(timing.get(s, 0.0)) for s in STAGES}
-    serial = [s for s in STAGES if "waiting" not in timing or s not in CONCURRENT]
-    row["other"] = wall - sum(row[s] for s in serial)
+    row["other"] = wall - sum(row.values())
     row["wall"], row["peak_GB"] = wall, gb
     return row
 

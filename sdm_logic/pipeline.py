@@ -13,12 +13,11 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
-from typing import Any, Literal, NamedTuple
+from typing import Any, Literal
 
 import numpy as np
 
 from ._checks import check_choice, check_dense_spacing, check_nonnegative, check_positive
-from .background import BackgroundTask
 from .crossing import material_targets
 from .errors import CancelledError, InputError, ParameterError
 from .imageio import CineStudy
@@ -294,59 +293,9 @@ def _drop_off_model(used: np.ndarray, dropped: np.ndarray) -> list[str]:
     ]
 
 
-class _Prepared(NamedTuple):
-    """What the analysis needs from the ED points alone (:func:`_model_and_system`)."""
-
-    used: np.ndarray
-    model: MeshlessModel
-    sdm: SparseDeformableModel
-    system: Any
-    observation_notes: list[str]
-    model_notes: list[str]
-    timings: dict[str, float]
-
-
-def _model_and_system(
-    study: CineStudy, params: SDMParameters, ed: ControlTracks, relay: Progress
-) -> _Prepared:
-    """The model built on the ED tracks ``ed`` and its factorization.
-
-    Needs the ED positions, validity and observation bases only, so that it
-    runs while the later frames are tracked (:class:`~.background.BackgroundTask`).
-    """
-    basis, used, notes = control_observations(study, ed)
-    building = "building the meshless model"
-    relay(0.5, building)
-    t0 = time.perf_counter()
-    model = build_model(
-        study,
-        control_points=ed.ed_positions[used],
-        spacing=params.spacing,
-        neighbors=params.neighbors,
-        progress=_stage(relay, 0.5, 0.6, building),
-    )
-    timings = {"model": time.perf_counter() - t0}
-    dropped = _drop_off_model(used, model.dropped_controls)
-    factorizing = "factorizing the sparse deformable model"
-    relay(0.6, factorizing)
-    t0 = time.perf_counter()
-    sdm = SparseDeformableModel(model.points, graph=model.graph)
-    system = sdm.system(model.control_idx, lam=params.lam, basis=basis[used],
-                        progress=_stage(relay, 0.6, 0.65, factorizing))
-    timings["factorization"] = time.perf_counter() - t0
-    return _Prepared(used, model, sdm, system, notes, dropped, timings)
-
-
 def _prepare(
     study: CineStudy, params: SDMParameters, progress: Progress | None, timings: dict
-) -> tuple[ControlTracks, _Prepared, list[str], dict]:
-    """Tracks, and the model and factorization built while the frames are tracked.
-
-    ``timings`` gets ``tracking`` (tag detection and tracking), ``model`` and
-    ``factorization`` (their own wall times, concurrent with the tracking) and
-    ``waiting`` (the wall time between the end of the tracking and the end of
-    the factorization).
-    """
+) -> tuple[ControlTracks, np.ndarray, np.ndarray, MeshlessModel, list[str], dict]:
     _check_study(study)
     _report(progress, 0.0, "tracking tags")
     t0 = time.perf_counter()
@@ -360,24 +309,30 @@ def _prepare(
     def tracking_progress(fraction: float, message: str):
         return None if progress is None else progress(0.45 * fraction, message)
 
-    with BackgroundTask() as background:
-        tracks = track_study(
-            study, options=params.tracking, lattices=lattices, dense_spacing=params.dense_spacing,
-            progress=tracking_progress,
-            ed_ready=lambda ed: background.submit(_model_and_system, study, params, ed),
-        )
-        timings["tracking"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        prepared = background.result(progress)
-    timings.update(prepared.timings, waiting=time.perf_counter() - t0)
+    tracks = track_study(
+        study, options=params.tracking, lattices=lattices, dense_spacing=params.dense_spacing,
+        progress=tracking_progress,
+    )
+    timings["tracking"] = time.perf_counter() - t0
+    basis, used, notes = control_observations(study, tracks)
     tracked = {study.planes[n].name for n in np.unique(tracks.plane)}
     small = [p.name for p in study.planes if p.labels is not None and p.name not in tracked
              and (p.labels == study.myocardium_label).any()]
-    notes = list(prepared.observation_notes)
     if small:
         notes.append(f"planes {small}: too little myocardium to show tags (apical cap or a "
                      "grazing slice); not tracked")
-    return tracks, prepared, notes + prepared.model_notes, geometry
+    _report(progress, 0.5, "building the meshless model")
+    t0 = time.perf_counter()
+    model = build_model(
+        study,
+        control_points=tracks.ed_positions[used],
+        spacing=params.spacing,
+        neighbors=params.neighbors,
+        progress=_stage(progress, 0.5, 0.6, "building the meshless model"),
+    )
+    timings["model"] = time.perf_counter() - t0
+    notes += _drop_off_model(used, model.dropped_controls)
+    return tracks, basis, used, model, notes, geometry
 
 
 def _fit(
@@ -432,8 +387,14 @@ def _compare_methods(
     study: CineStudy, params: SDMParameters, methods: tuple[str, ...], progress: Progress | None
 ) -> dict[str, AnalysisResult]:
     timings: dict[str, float] = {}
-    tracks, prepared, notes, geometry = _prepare(study, params, progress, timings)
-    sdm, system, model, used = prepared.sdm, prepared.system, prepared.model, prepared.used
+    tracks, basis, used, model, notes, geometry = _prepare(study, params, progress, timings)
+    factorizing = "factorizing the sparse deformable model"
+    _report(progress, 0.6, factorizing)
+    t0 = time.perf_counter()
+    sdm = SparseDeformableModel(model.points, graph=model.graph)
+    system = sdm.system(model.control_idx, lam=params.lam, basis=basis[used],
+                        progress=_stage(progress, 0.6, 0.65, factorizing))
+    timings["factorization"] = time.perf_counter() - t0
     results = {}
     for k, method in enumerate(methods):
         _report(progress, 0.65 + 0.3 * k / len(methods), f"deforming the model ({method})")

@@ -100,18 +100,3 @@ def test_analysis_cancelled_inside_the_model_build(small_study):
     fraction, message = inside.reports[-1]
     assert message == "building the meshless model" and 0.5 < fraction < 0.6
     assert [m for _, m in inside.reports].count("building the meshless model") >= 2
-
-
-def test_a_cancel_during_the_tracking_also_stops_the_concurrent_model_build(small_study):
-    """The model and factorization run while the frames are tracked; a cancel from a
-    tracking report ends both before the analysis returns (no thread left running)."""
-    import threading
-
-    from sdm_logic.pipeline import SDMParameters, analyze
-
-    during = Canceller(when=lambda fraction, message: ": frame " in message)
-    with pytest.raises(CancelledError):
-        analyze(small_study, params=SDMParameters(method="ldm"), progress=during)
-    assert ": frame 1/" in during.reports[-1][1]  # after the ED set-up: the build had started
-    assert "building the meshless model" not in [m for _, m in during.reports]
-    assert not [t for t in threading.enumerate() if t.name.startswith("sdm-background")]

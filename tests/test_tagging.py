@@ -610,29 +610,3 @@ def test_saturation_tags_over_a_bright_blood_pool_never_hand_off():
                           options=TrackingOptions(handoff=handoff)) for handoff in (True, False)]
     np.testing.assert_array_equal(tracks[0].positions, tracks[1].positions)
     assert tracks[0].valid[15:].mean() > 0.9
-
-
-def test_track_study_hands_over_the_ed_tracks_before_tracking_any_frame():
-    """``ed_ready`` gets frame 0 of the result (what the model and factorization need)
-    before any later frame is tracked: the overlap of the analysis relies on both."""
-    phantom_mod = pytest.importorskip("sdm_logic.phantom")
-    params = phantom_mod.PhantomParameters(n_frames=4, n_sa=2, image_size=(96, 96),
-                                           supersampling=1, slice_samples=1)
-    phantom = phantom_mod.simulate(params, seed=0)
-    events, handed = [], []
-
-    def ed_ready(ed):
-        events.append("ed")
-        handed.append(ed)
-
-    tracks = track_study(phantom.study, dense_spacing="auto", ed_ready=ed_ready,
-                         progress=lambda fraction, message: events.append("frame"))
-    assert events[0] == "ed" and events.count("ed") == 1
-    assert events.count("frame") == sum(p.images.shape[0] - 1 for p in phantom.study.planes)
-    ed = handed[0]
-    assert ed.n_frames == 1 and len(ed.kind) == len(tracks.kind) > 0
-    assert (tracks.kind == DENSE).any()
-    for name in ("positions", "valid", "confidence", "pixels", "residual"):
-        np.testing.assert_array_equal(getattr(ed, name)[0], getattr(tracks, name)[0], name)
-    for name in ("ed_positions", "basis", "plane", "kind"):
-        np.testing.assert_array_equal(getattr(ed, name), getattr(tracks, name), name)

@@ -404,19 +404,9 @@ class _PlaneTracker:
         xc = self.xc
         if self.opt.smooth_frames:
             xc = _smooth_time(xc, self.resid < _CONVERGED, self.opt.smooth_frames)
-        return self._assembled(xc, len(xc), plane_index)
-
-    def ed_tracks(self, plane_index: int) -> ControlTracks:
-        """Frame 0 of :meth:`tracks` (one frame), known from the set-up on: the smoothing
-        keeps ED fixed and the ED positions, bases and validity use no later frame."""
-        return self._assembled(self.xc, 1, plane_index)
-
-    def _assembled(self, xc: np.ndarray, n_frames: int, plane_index: int) -> ControlTracks:
-        """The tracks of the first ``n_frames`` frames of trajectories ``xc`` (crop pixels)."""
-        return _assemble(xc[:n_frames] + self.lo, self.kind, self.direc, self.grad,
-                         self.conf[:n_frames], self.resid[:n_frames], self.m, self.geometry,
-                         self.motion_px, self.snr[:n_frames] >= self.opt.min_tag_snr,
-                         plane_index)
+        return _assemble(xc + self.lo, self.kind, self.direc, self.grad, self.conf, self.resid,
+                         self.m, self.geometry, self.motion_px,
+                         self.snr >= self.opt.min_tag_snr, plane_index)
 
     def phase(self) -> PhaseMap:
         """Gabor phase maps of the last pass of every frame, on the full image grid."""
@@ -533,18 +523,13 @@ def track_plane(
             raise ParameterError(f"{name}: tags must be a TagOptions, got {type(tags).__name__}")
         lattice = plane_lattice(imgs[0], m, geometry, tags or TagOptions(), name=name)
     tracker = _PlaneTracker(imgs, m, geometry, lattice, opt, dense_spacing, name)
-    _track_frames(tracker, progress)
-    tracks = tracker.tracks(plane_index)
-    return (tracks, tracker.phase()) if return_phase else tracks
-
-
-def _track_frames(tracker: _PlaneTracker, progress: Callable[[int, int], object] | None) -> None:
-    """Track every frame after ED; ``progress(frames_done, n_frames)`` False cancels."""
-    n_frames = tracker.frames.shape[0]
+    n_frames = imgs.shape[0]
     for t in range(1, n_frames):
         tracker.step(t)
         if progress is not None and progress(t, n_frames - 1) is False:
-            raise CancelledError(f"{tracker.name}: tracking cancelled at frame {t}")
+            raise CancelledError(f"{name}: tracking cancelled at frame {t}")
+    tracks = tracker.tracks(plane_index)
+    return (tracks, tracker.phase()) if return_phase else tracks
 
 
 def _options(options: TrackingOptions | None) -> TrackingOptions:
@@ -679,7 +664,6 @@ def track_study(
     dense_spacing: float | Literal["auto"] | None = None,
     workers: int = 2,
     progress: Callable[[float, str], object] | None = None,
-    ed_ready: Callable[[ControlTracks], object] | None = None,
 ) -> ControlTracks:
     """Track the control points of every labeled plane of a study.
 
@@ -705,12 +689,6 @@ def track_study(
     progress : callable, optional
         ``progress(fraction, message)`` after every tracked frame of every
         plane; returning False cancels (:class:`~sdm_logic.errors.CancelledError`).
-    ed_ready : callable, optional
-        ``ed_ready(ed_tracks)``, called once in the calling thread after every
-        plane is set up and before any frame after ED is tracked: ``ed_tracks``
-        is frame 0 of the result (the ED positions, observation bases and
-        validity of all points, one frame), so that work needing only those
-        (the model, the factorization) can run while the frames are tracked.
 
     Returns
     -------
@@ -743,12 +721,13 @@ def track_study(
             return answer
         return frame_done
 
-    def set_up(job):
+    def run(job):
         n, p, mask = job
         lattice = lattices[p.name]
         try:
-            imgs, m = _validate(p.images, mask, p.name)
-            return n, _PlaneTracker(imgs, m, p.geometry, lattice, options, dense_spacing, p.name)
+            return track_plane(p.images, mask, p.geometry, options=options, lattice=lattice,
+                               dense_spacing=dense_spacing, plane_index=n, name=p.name,
+                               progress=report(p.name))
         except TrackingError:
             seen = mask if not options.masked else _certainty(
                 np.argwhere(mask)[:, ::-1].astype(float), mask.shape, _REACH,
@@ -757,17 +736,8 @@ def track_study(
                 return None  # an apical cap or a grazing sliver: too little to show tags
             raise
 
-    def run(k):
-        n, tracker = planes[k]
-        planes[k] = None  # the plane's state (frames, filters, phase maps) ends with it
-        _track_frames(tracker, report(tracker.name))
-        return tracker.tracks(n)
-
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        planes = [plane for plane in pool.map(set_up, jobs) if plane is not None]
-        if not planes:
-            raise TrackingError(f"study {study.name}: no plane has tag points in its myocardium")
-        if ed_ready is not None:
-            ed_ready(ControlTracks.concatenate([tracker.ed_tracks(n) for n, tracker in planes]))
-        tracks = list(pool.map(run, range(len(planes))))
+        tracks = [t for t in pool.map(run, jobs) if t is not None]
+    if not tracks:
+        raise TrackingError(f"study {study.name}: no plane has tag points in its myocardium")
     return ControlTracks.concatenate(tracks)
