@@ -39,6 +39,7 @@ CAVITY_REACH_TAGS = MAX_JUMP_TAGS
 """Farthest pixel from the tracked myocardium that may be added, tag spacings (the
 largest correction the local tag fits accept, ``DenseRefiner``'s ``max_jump``)."""
 _CONTRAST = 6.0  # least |blood - myocardium| level difference, low-passed noise sigmas
+_BLOOD_SIGMAS = 2.0  # a blood pixel's least excess over the half-way level, its noise sigmas
 
 
 def complete_to_cavity(
@@ -114,9 +115,11 @@ def _blood_pixels(image, myo, hole, core, spacing, side, noise) -> np.ndarray:
         return np.zeros(image.shape, bool)
     blood = float(np.median(low[core]))
     peaks = float(np.percentile(low[wall], 50 + 40 * side))
-    if side * (blood - peaks) < _CONTRAST * noise / (2 * np.sqrt(np.pi)):
+    noise_low = noise / (2 * np.sqrt(np.pi))  # of the image smoothed over one pixel
+    if side * (blood - peaks) < _CONTRAST * noise_low:
         return np.zeros(image.shape, bool)
-    labels = ndimage.label((side * (low - 0.5 * (blood + peaks)) > 0) | core)[0]
+    past = side * (low - 0.5 * (blood + peaks)) > _BLOOD_SIGMAS * noise_low
+    labels = ndimage.label(past | core)[0]
     pool = np.isin(labels, np.unique(labels[core]))
     return myo & (from_hole <= spacing) & pool
 
