@@ -45,7 +45,7 @@ _BLOOD_SIGMAS = 2.0  # a blood pixel's least excess over the half-way level, its
 def complete_to_cavity(
     image: np.ndarray, certainty: np.ndarray, spacing: float, noise: float
 ) -> np.ndarray:
-    """Add to a myocardium certainty the enclosed pixels the image shows as myocardium.
+    """Add the enclosed pixels the image shows as myocardium, take out those it shows as blood.
 
     Parameters
     ----------
@@ -68,9 +68,11 @@ def complete_to_cavity(
         :func:`_myocardium_fraction`): where the low-passed intensity is
         half-way between the myocardium's mean (over the tracked wall within a
         spacing of the hole) and the blood's (the hole's pixels farther than
-        twice the reach from the myocardium).  Unchanged when no hole holds
-        such blood, or when blood and myocardium levels differ by less than
-        ``_CONTRAST`` noise standard deviations of the low-passed image.
+        twice the reach from the myocardium); then 0 at the pixels within a
+        spacing of the hole that the image shows as blood (:func:`_blood_pixels`).
+        Unchanged when no hole holds such blood, or when blood and myocardium
+        levels differ by less than ``_CONTRAST`` noise standard deviations of the
+        low-passed image.
     """
     myo = certainty > 0
     hole = ndimage.binary_fill_holes(myo) & ~myo
@@ -104,9 +106,11 @@ def _blood_pixels(image, myo, hole, core, spacing, side, noise) -> np.ndarray:
     blood's level (the median over ``core``) and the wall's extreme toward it
     (its tag peaks: the 90th percentile over the tracked myocardium one to two
     spacings from the cavity, the 10th under dark blood) give a half-way level;
-    a pixel of ``myo`` within a spacing of the cavity past that level, connected
-    through such pixels to ``core``, is blood.  None when the two levels differ
-    by less than ``_CONTRAST`` noise standard deviations of the smoothed image.
+    a pixel of ``myo`` within a spacing of the cavity past that level by
+    ``_BLOOD_SIGMAS`` noise standard deviations of the smoothed image (noise
+    alone rarely puts a tag peak there), connected through such pixels to
+    ``core``, is blood.  None when the two levels differ by less than
+    ``_CONTRAST`` noise standard deviations of the smoothed image.
     """
     low = ndimage.gaussian_filter(image, 1.0, mode="nearest")
     from_hole = ndimage.distance_transform_edt(~hole)
