@@ -90,20 +90,3 @@ def test_phantom_endocardial_tracks_follow_the_thickening():
     assert endo.sum() > 30
     assert np.mean(err[endo]) < 0.27, np.mean(err[endo])
     assert abs(np.mean(err[mid])) < 0.1
-
-
-@pytest.mark.parametrize("noise", [0.067, 0.125], ids=["snr15", "snr8"])
-def test_tracked_pixels_in_the_blood_pool_are_taken_out(noise, rng):
-    """A sector whose tracked myocardium reaches 2.5 pixels into the blood (the Gabor field of
-    a hypokinetic sector at end-systole) loses those pixels; the tagged wall keeps its own,
-    also at the noise of SNR 8 (the base code only ever adds weight)."""
-    image, myo, pool, center = _tagged_annulus(11.0, 1.2, rng, noise=noise)
-    jj, ii = np.mgrid[0:80, 0:80].astype(float)
-    sector = np.abs(np.arctan2(jj - center[1], ii - center[0]) - 1.0) < np.pi / 4
-    reach_in = sector & (_disk_fraction(myo.shape, center, 11.0 - 2.5) < 0.5)
-    tracked = (myo > 0.5) | (reach_in & (pool > 0.5))
-    out = complete_to_cavity(image, tracked.astype(float), 7.0, noise)
-    deep = tracked & (_disk_fraction(myo.shape, center, 11.0 - 1.0) > 0.99)
-    assert deep.sum() > 10
-    assert np.mean(out[deep] == 0) > 0.9, np.mean(out[deep] == 0)
-    assert np.all(out[myo > 0.99] == 1.0)

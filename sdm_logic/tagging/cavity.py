@@ -13,16 +13,6 @@ pool that it encloses (the cavity of a short-axis slice) are added back where th
 image says they are myocardium: the image low-passed over the tag period (which
 removes the tag modulation) is closer there to the myocardium's mean level than
 to the blood's.
-
-The tracked myocardium can also reach into the blood pool: in a hypokinetic
-sector the Gabor field carries the endocardial pixels inward past the barely
-moving endocardium, and the fits there weigh bright untagged blood (their tracks
-then report the thickening of normal tissue).  Those pixels are taken out where
-the image itself shows blood at the pixel scale (:func:`_blood_pixels`): the image
-smoothed over one pixel is past the half-way level between the blood and the
-wall's tag peaks, connected through such pixels to the blood pool's core.  The
-tag peaks (not the wall's mean) bound the myocardium, so the tags of normal
-tissue beside the cavity stay in.
 """
 
 from __future__ import annotations
@@ -39,13 +29,12 @@ CAVITY_REACH_TAGS = MAX_JUMP_TAGS
 """Farthest pixel from the tracked myocardium that may be added, tag spacings (the
 largest correction the local tag fits accept, ``DenseRefiner``'s ``max_jump``)."""
 _CONTRAST = 6.0  # least |blood - myocardium| level difference, low-passed noise sigmas
-_BLOOD_SIGMAS = 2.0  # a blood pixel's least excess over the half-way level, its noise sigmas
 
 
 def complete_to_cavity(
     image: np.ndarray, certainty: np.ndarray, spacing: float, noise: float
 ) -> np.ndarray:
-    """Add the enclosed pixels the image shows as myocardium, take out those it shows as blood.
+    """Add to a myocardium certainty the enclosed pixels the image shows as myocardium.
 
     Parameters
     ----------
@@ -68,11 +57,9 @@ def complete_to_cavity(
         :func:`_myocardium_fraction`): where the low-passed intensity is
         half-way between the myocardium's mean (over the tracked wall within a
         spacing of the hole) and the blood's (the hole's pixels farther than
-        twice the reach from the myocardium); then 0 at the pixels within a
-        spacing of the hole that the image shows as blood (:func:`_blood_pixels`).
-        Unchanged when no hole holds such blood, or when blood and myocardium
-        levels differ by less than ``_CONTRAST`` noise standard deviations of the
-        low-passed image.
+        twice the reach from the myocardium).  Unchanged when no hole holds
+        such blood, or when blood and myocardium levels differ by less than
+        ``_CONTRAST`` noise standard deviations of the low-passed image.
     """
     myo = certainty > 0
     hole = ndimage.binary_fill_holes(myo) & ~myo
@@ -91,41 +78,7 @@ def complete_to_cavity(
     if abs(b - m) < _CONTRAST * noise / (2 * np.sqrt(np.pi) * sigma):
         return certainty
     near = hole & (dist <= reach)
-    completed = np.maximum(certainty, _myocardium_fraction(img, sigma, hole, near, b, m))
-    blood = _blood_pixels(img, completed > 0, hole, core, spacing, np.sign(b - m), noise)
-    return np.where(blood, 0.0, completed)
-
-
-def _blood_pixels(image, myo, hole, core, spacing, side, noise) -> np.ndarray:
-    """Pixels (rows, cols), bool, of the tracked myocardium that the image shows as blood.
-
-    ``myo`` is the (completed) myocardium, ``hole`` the cavity the tracked one encloses, ``core``
-    the cavity's blood, ``spacing`` the tag spacing (pixels), ``side`` the sign of
-    the blood's level minus the myocardium's and ``noise`` the image noise's
-    standard deviation.  On the image smoothed by a Gaussian of one pixel, the
-    blood's level (the median over ``core``) and the wall's extreme toward it
-    (its tag peaks: the 90th percentile over the tracked myocardium one to two
-    spacings from the cavity, the 10th under dark blood) give a half-way level;
-    a pixel of ``myo`` within a spacing of the cavity past that level by
-    ``_BLOOD_SIGMAS`` noise standard deviations of the smoothed image (noise
-    alone rarely puts a tag peak there), connected through such pixels to
-    ``core``, is blood.  None when the two levels differ by less than
-    ``_CONTRAST`` noise standard deviations of the smoothed image.
-    """
-    low = ndimage.gaussian_filter(image, 1.0, mode="nearest")
-    from_hole = ndimage.distance_transform_edt(~hole)
-    wall = myo & (from_hole > spacing) & (from_hole <= 2 * spacing)
-    if not wall.any():
-        return np.zeros(image.shape, bool)
-    blood = float(np.median(low[core]))
-    peaks = float(np.percentile(low[wall], 50 + 40 * side))
-    noise_low = noise / (2 * np.sqrt(np.pi))  # of the image smoothed over one pixel
-    if side * (blood - peaks) < _CONTRAST * noise_low:
-        return np.zeros(image.shape, bool)
-    past = side * (low - 0.5 * (blood + peaks)) > _BLOOD_SIGMAS * noise_low
-    labels = ndimage.label(past | core)[0]
-    pool = np.isin(labels, np.unique(labels[core]))
-    return myo & (from_hole <= spacing) & pool
+    return np.maximum(certainty, _myocardium_fraction(img, sigma, hole, near, b, m))
 
 
 def _myocardium_fraction(image, sigma, hole, near, blood, myo) -> np.ndarray:

@@ -49,7 +49,6 @@ _RIDGE = 1e-6  # relative to the mean diagonal of the normal matrix
 _WAVE_SIGMA_TAGS = 0.8  # window of the wave-vector fits after a hand-off, its family's spacings
 _WAVE_ITERATIONS = 2  # Gauss-Newton steps of the wave-vector fits (each from the last)
 _WAVE_MAX_CHANGE = 0.4  # a fitted wave vector further from the deformation's (relative) is not used
-_NEWTON_STEPS = 2  # per frame: the start lies up to ~0.8 px off at the wall boundary (Gabor bias)
 
 
 def dense_grid(dense: np.ndarray, ctrl: np.ndarray, lo: np.ndarray, step_px: float) -> np.ndarray:
@@ -421,7 +420,7 @@ class DenseRefiner:
         dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)
         dk = np.where(sane[:, None, None, None], dk, 0.0)
         x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,
-                               dk=dk, n_iter=_NEWTON_STEPS)
+                               dk=dk)
         good = self.ok & (res < self.tol) & (np.hypot(*(x - robust).T) <= self.max_jump)
         self.k = np.where(good[:, None, None], k, self.k)
         self.offset = np.where(good[:, None], x - robust, self.offset)
