@@ -44,7 +44,7 @@ from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.tagging import track_plane
 from sdm_logic.tagging import tracking as tracking_mod
 from sdm_logic.tagging.geometry import study_lattices
-from sdm_logic.tagging.refine import _WAVE_SIGMA_TAGS, DenseRefiner, LocalTagFit
+from sdm_logic.tagging.refine import DenseRefiner, WaveVectorFit
 
 QUARTERS = (0.0, 0.25, 0.5, 0.75)
 SECTORS = (("infarct", lambda a: a < 0.6), ("normal", lambda a: a > 0.95))
@@ -77,7 +77,7 @@ def image_wave_init(init):
     def wrapped(refiner, *args, **kwargs):
         init(refiner, *args, **kwargs)
         spacing = float(np.mean(2 * np.pi / np.hypot(*refiner.nominal.T)))
-        refiner.wave_fit = LocalTagFit(_WAVE_SIGMA_TAGS * spacing)
+        refiner.wave_fit = WaveVectorFit(spacing)
     return wrapped
 
 

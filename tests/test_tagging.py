@@ -340,6 +340,51 @@ def test_refiner_wavevectors_after_the_hand_off_come_from_the_image(deformed_gri
     assert np.median(k_error) < 0.03
     assert np.median(np.hypot(*(placed - truth)[good].T)) < 0.3
 
+def test_refiner_keeps_the_radial_stretch_of_a_thickening_ring_after_the_hand_off():
+    """After the hand-off the wave vectors fitted to the frame keep the wall's radial
+    stretch where it varies across the wall (largest at the endocardium): a ring of
+    radius 12-22 px thickening incompressibly (through-plane stretch 0.85, endocardium
+    to 9 px), signed 1-1 SPAMM of 7 px tags (the family's period 9.9 px, about the
+    wall), no noise.  A single window's fit averages the stretch over the wall and comes
+    out 0.11 short."""
+    size, spacing, c = 72, 7.0, np.array([35.7, 36.2])
+    r_in, r_out, endo, lam_l = 12.0, 22.0, 9.0, 0.85
+    th = np.deg2rad([45.0, -45.0])
+    k0 = 2 * np.pi / spacing * np.stack([np.cos(th), np.sin(th)], 1)
+    jj, ii = np.mgrid[0:size, 0:size]
+    x = np.stack([ii.ravel(), jj.ravel()], 1).astype(float)
+
+    def es_radius(radius):  # the ring's area divided by lam_l
+        return np.sqrt(endo**2 + (radius**2 - r_in**2) / lam_l)
+
+    def image(X, f, inside):
+        g = np.prod(np.cos(0.5 * X @ k0.T), axis=1)
+        return np.where(inside, np.abs(f * g + 1 - f), 0.0).reshape(size, size)
+
+    rs = np.hypot(*(x - c).T)
+    ed_ring = (rs >= r_in) & (rs <= r_out)
+    ed_radius = np.sqrt(np.maximum(r_in**2 + lam_l * (rs**2 - endo**2), 0))
+    es_ring = (ed_radius >= r_in) & (ed_radius <= r_out) & (rs >= endo)
+    X = c + (x - c) * (ed_radius / np.maximum(rs, 1e-9))[:, None]  # ED position of each pixel
+    pts = x[ed_ring & (x[:, 0] % 3 == 0) & (x[:, 1] % 3 == 0)]
+    refiner = DenseRefiner(0.5 * spacing, k0, image(x, 1.0, ed_ring),
+                           ed_ring.reshape(size, size).astype(float), pts)
+    radius = np.hypot(*(pts - c).T)
+    moved = c + (pts - c) * (es_radius(radius) / radius)[:, None]
+    frame, cert = image(X, 0.3, es_ring), es_ring.reshape(size, size).astype(float)
+    signed, a = signed_family(k0)
+    refiner.hand_off(signed, a, frame, cert, moved)
+    _, residual = refiner.step(frame, cert, moved)
+    u = (moved - c) / np.hypot(*(moved - c).T)[:, None]
+    F = np.linalg.inv(np.linalg.solve(signed, refiner.k))  # K = K_0 F^-1
+    good = np.isfinite(residual)
+    bias = [np.median((np.einsum("na,nab,nb->n", v, F, v) - true)[good])
+            for v, true in ((u, radius / (lam_l * es_radius(radius))),
+                            (u[:, ::-1] * [-1, 1], es_radius(radius) / radius))]
+    assert good.mean() > 0.9
+    assert abs(bias[0]) < 0.06 and abs(bias[1]) < 0.02
+
+
 def test_local_gradients_of_an_affine_map():
     rng = np.random.default_rng(4)
     ref = rng.uniform(0, 20, (40, 2))

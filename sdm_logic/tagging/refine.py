@@ -25,10 +25,14 @@ non-uniform deformation (the wall thickens more at the endocardium) to the model
 After a hand-off to the signed family of fading magnitude SPAMM (``hand_off``) that
 loop (tracks, ``F``, wave vectors, fitted phases, tracks) drifts: the wave vectors
 from the tracks' deformation are 13-19 % off within two frames.  There they are
-fitted to each frame instead (:meth:`LocalTagFit.wavevectors`: Gauss-Newton on the
-model with a linear phase term per direction, over a window of 0.8 of the family's
-spacing, started from ``K_0 F^-1``), then taken as the median over the point's
-neighbors.
+fitted to each frame instead (:class:`WaveVectorFit`: Gauss-Newton on the model with
+a linear phase term per direction, started from ``K_0 F^-1``), then taken as the
+median over the point's neighbors.  The signed family's period (1.41 tag spacings) is
+about the wall's thickness, and a linear-phase fit over a window that holds the wall
+across averages the strongly non-uniform radial stretch (largest at the endocardium):
+it comes out short, by an amount that grows with the square of the window (the
+window's second moment), also in a noise-free image.  A smaller window is too noisy,
+so two windows are fitted and the result extrapolated to a zero window (Richardson).
 """
 
 from __future__ import annotations
@@ -39,14 +43,16 @@ from scipy.spatial import cKDTree
 from .harp import limit_steps
 from .lattice import signed_targets, wrap
 
-__all__ = ["MAX_JUMP_TAGS", "DenseRefiner", "LocalTagFit", "dense_grid", "local_gradients",
-           "refine_points"]
+__all__ = ["MAX_JUMP_TAGS", "DenseRefiner", "LocalTagFit", "WaveVectorFit", "dense_grid",
+           "local_gradients", "refine_points"]
 
 _MIN_SUPPORT = 0.35  # fraction of the full window's weight a fit needs
 MAX_JUMP_TAGS = 0.3
 """Default ``max_jump`` of :class:`DenseRefiner`: a point's largest correction, tag spacings."""
 _RIDGE = 1e-6  # relative to the mean diagonal of the normal matrix
-_WAVE_SIGMA_TAGS = 0.8  # window of the wave-vector fits after a hand-off, its family's spacings
+# windows of the wave-vector fits after a hand-off, their family's spacings (on the human
+# phantom's signed family, windows of 0.5 and below give noise-dominated radial stretches)
+_WAVE_SIGMAS_TAGS = (0.7, 1.2)
 _WAVE_ITERATIONS = 2  # Gauss-Newton steps of the wave-vector fits (each from the last)
 _WAVE_MAX_CHANGE = 0.4  # a fitted wave vector further from the deformation's (relative) is not used
 
@@ -201,10 +207,43 @@ class LocalTagFit:
                     basis[:, 12 + 4 * n + 2 * a] = d * basis[:, 4 + 2 * n]
         sw = np.sqrt(w)
         basis *= sw[:, None, :]
-        a = (basis @ basis.transpose(0, 2, 1)).astype(float)
+        gram = basis.transpose(0, 2, 1)
+        if slopes:  # numpy's batched matmul of that view leaves BLAS for the wide windows of
+            gram = np.ascontiguousarray(gram)  # the wave-vector fits (20x slower)
+        a = (basis @ gram).astype(float)
         rhs = (basis @ (sw * image.ravel()[flat].astype(f32))[..., None]).astype(float)
         a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / n_col)[:, None, None] * np.eye(n_col)
         return np.linalg.solve(a, rhs)[..., 0], support
+
+
+class WaveVectorFit:
+    """Local wave vectors of a tag family, fitted to an image and extrapolated to a zero window.
+
+    A fit over a window of standard deviation ``sigma`` sees the wave vectors
+    averaged over it (where they vary, e.g. across a thickening wall), to second
+    order ``k(sigma) = k + c sigma^2``; the fits at two windows ``sigma_a <
+    sigma_b`` (:data:`_WAVE_SIGMAS_TAGS`) give ``k = k_a + (k_a - k_b) sigma_a^2 /
+    (sigma_b^2 - sigma_a^2)``.
+
+    Parameters
+    ----------
+    spacing : float
+        The family's tag spacing, pixels.
+    """
+
+    def __init__(self, spacing: float) -> None:
+        self.fits = [LocalTagFit(w * float(spacing)) for w in _WAVE_SIGMAS_TAGS]
+
+    def __call__(
+        self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray
+    ) -> np.ndarray:
+        """Wave vectors (N, 2, 2), rad/pixel, around points ``x`` (N, 2), started from ``k``.
+
+        Each window's fit is :meth:`LocalTagFit.wavevectors`; NaN where one had no
+        tag amplitude.
+        """
+        (a, ka), (b, kb) = ((f.sigma, f.wavevectors(image, certainty, x, k)) for f in self.fits)
+        return ka + (ka - kb) * (a * a / (b * b - a * a))
 
 
 def refine_points(
@@ -352,7 +391,7 @@ class DenseRefiner:
         self.nbr[~self.use] = 0
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
-        self.wave_fit: LocalTagFit | None = None  # set by the hand-off
+        self.wave_fit: WaveVectorFit | None = None  # set by the hand-off
 
     def _inverse_gradients(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Which points have a usable deformation gradient at ``positions`` (N, 2), and its
@@ -378,7 +417,7 @@ class DenseRefiner:
         old_spacing = float(np.mean(2 * np.pi / np.hypot(*old.T)))
         self.nominal = np.asarray(nominal, float)
         new_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
-        self.wave_fit = LocalTagFit(_WAVE_SIGMA_TAGS * new_spacing)
+        self.wave_fit = WaveVectorFit(new_spacing)
         sane, inv = self._inverse_gradients(positions)
         self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))
         self.k = self.k0 @ inv
@@ -392,11 +431,11 @@ class DenseRefiner:
     ) -> np.ndarray:
         """Wave vectors (N, 2, 2) fitted to ``image`` around ``x`` (N, 2), started from ``k``.
 
-        Each point's fit (:meth:`LocalTagFit.wavevectors`), then the median over its
+        Each point's fit (:class:`WaveVectorFit`), then the median over its
         neighbors; ``k`` is kept where that is not finite or changes a row by more
         than ``_WAVE_MAX_CHANGE`` of its length.
         """
-        fitted = self.wave_fit.wavevectors(image, certainty, x, k)
+        fitted = self.wave_fit(image, certainty, x, k)
         fitted = np.nanmedian(np.where(self.use[..., None, None], fitted[self.nbr], np.nan),
                               axis=1)
         change = np.linalg.norm(fitted - k, axis=2) / np.linalg.norm(k, axis=2)
