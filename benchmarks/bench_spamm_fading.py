@@ -138,7 +138,9 @@ def wave_fit_bias(ph, n: int, handed_off: bool) -> None:
     :meth:`LocalTagFit.wavevectors` started from the true wave vectors, at the true
     positions of every fourth ED myocardial pixel, myocardium weights from the truth:
     median radial and circumferential stretch (``F = (K_0^-1 K)^-1`` along the
-    directions from the points' centroid) minus the truth's, median relative error.
+    directions from the points' centroid) minus the truth's, median relative error; last
+    the refiner's estimate (:class:`~sdm_logic.tagging.refine.WaveVectorFit`, no neighbor
+    median).
     """
     plane, es = ph.study.planes[n], ph.es_frame
     mask = plane.labels == ph.study.myocardium_label
@@ -160,11 +162,14 @@ def wave_fit_bias(ph, n: int, handed_off: bool) -> None:
     print(f"{plane.name} at ES, wave vectors fitted from the truth: window (spacings)"
           f" radial / circumferential stretch bias (truth {np.median(stretch(true, radial)):.2f}"
           f" / {np.median(stretch(true, circ)):.2f}), k-error")
-    for window in (0.4, 0.6, 0.8, 1.2):
-        k = refine.LocalTagFit(window * spacing).wavevectors(plane.images[es], cert, pts, true)
+    fits = {f"{w:.1f}": refine.LocalTagFit(w * spacing).wavevectors for w in (0.4, 0.6, 0.8, 1.2)}
+    fits["/".join(f"{w:.1f}" for w in refine._WAVE_SIGMAS_TAGS) + " extrapolated"] = \
+        refine.WaveVectorFit(spacing)
+    for window, fit in fits.items():
+        k = fit(plane.images[es], cert, pts, true)
         bias = [np.median(stretch(k, u) - stretch(true, u)) for u in (radial, circ)]
         err = np.median(np.linalg.norm(k - true, axis=2) / np.linalg.norm(true, axis=2))
-        print(f"  {window:.1f} {bias[0]:+.3f} / {bias[1]:+.3f} {err:.3f}")
+        print(f"  {window} {bias[0]:+.3f} / {bias[1]:+.3f} {err:.3f}")
 
 
 def measure(ph, n: int) -> str:
