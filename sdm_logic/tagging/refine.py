@@ -30,7 +30,7 @@ a linear phase term per direction, started from ``K_0 F^-1``), then taken as the
 median over the point's neighbors.  The signed family's period (1.41 tag spacings) is
 about the wall's thickness, and a linear-phase fit over a window that holds the wall
 across averages the strongly non-uniform radial stretch (largest at the endocardium):
-it comes out short, by an amount that grows with the square of the window (the
+it comes out short, by an amount that grows about with the square of the window (the
 window's second moment), also in a noise-free image.  A smaller window is too noisy,
 so two windows are fitted and the result extrapolated to a zero window (Richardson).
 """
@@ -209,7 +209,7 @@ class LocalTagFit:
         basis *= sw[:, None, :]
         gram = basis.transpose(0, 2, 1)
         if slopes:  # numpy's batched matmul of that view leaves BLAS for the wide windows of
-            gram = np.ascontiguousarray(gram)  # the wave-vector fits (20x slower)
+            gram = np.ascontiguousarray(gram)  # the wave-vector fits (10x slower)
         a = (basis @ gram).astype(float)
         rhs = (basis @ (sw * image.ravel()[flat].astype(f32))[..., None]).astype(float)
         a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / n_col)[:, None, None] * np.eye(n_col)
