@@ -207,11 +207,7 @@ class LocalTagFit:
                     basis[:, 12 + 4 * n + 2 * a] = d * basis[:, 4 + 2 * n]
         sw = np.sqrt(w)
         basis *= sw[:, None, :]
-        if slopes:  # the wide windows of the wave-vector fits make this a gemm that BLAS
-            # threads, and threads on a busy machine take 10-100x longer: numpy's own loop
-            a = np.einsum("nim,njm->nij", basis, basis).astype(float)
-        else:
-            a = (basis @ basis.transpose(0, 2, 1)).astype(float)
+        a = (basis @ basis.transpose(0, 2, 1)).astype(float)
         rhs = (basis @ (sw * image.ravel()[flat].astype(f32))[..., None]).astype(float)
         a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / n_col)[:, None, None] * np.eye(n_col)
         return np.linalg.solve(a, rhs)[..., 0], support
