@@ -44,6 +44,7 @@ from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.tagging import track_plane
 from sdm_logic.tagging import tracking as tracking_mod
 from sdm_logic.tagging.geometry import study_lattices
+from sdm_logic.tagging.lattice import mean_spacing
 from sdm_logic.tagging.refine import DenseRefiner, WaveVectorFit
 
 QUARTERS = (0.0, 0.25, 0.5, 0.75)
@@ -76,7 +77,7 @@ def image_wave_init(init):
     """``DenseRefiner.__init__`` that fits the wave vectors to every frame from the start."""
     def wrapped(refiner, *args, **kwargs):
         init(refiner, *args, **kwargs)
-        spacing = float(np.mean(2 * np.pi / np.hypot(*refiner.nominal.T)))
+        spacing = mean_spacing(refiner.nominal)
         refiner.wave_fit = WaveVectorFit(spacing)
     return wrapped
 

@@ -31,7 +31,7 @@ import numpy as np
 from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.tagging import DENSE, TagOptions, refine, track_plane, tracking
 from sdm_logic.tagging.geometry import plane_lattice
-from sdm_logic.tagging.lattice import signed_family
+from sdm_logic.tagging.lattice import mean_spacing, signed_family
 
 
 def true_wavevectors(ph, n: int, ij: np.ndarray, frame: int, like: np.ndarray) -> np.ndarray:
@@ -158,7 +158,7 @@ def wave_fit_bias(ph, n: int, handed_off: bool) -> None:
     def stretch(k, u):
         return np.einsum("na,nab,nb->n", u, np.linalg.inv(np.linalg.solve(k0, k)), u)
 
-    spacing = float(np.mean(2 * np.pi / np.hypot(*k0[0].T)))
+    spacing = mean_spacing(k0[0])
     print(f"{plane.name} at ES, wave vectors fitted from the truth: window (spacings)"
           f" radial / circumferential stretch bias (truth {np.median(stretch(true, radial)):.2f}"
           f" / {np.median(stretch(true, circ)):.2f}), k-error")

@@ -34,8 +34,8 @@ from scipy import fft, ndimage
 
 from ..errors import InputError, TrackingError
 
-__all__ = ["TagLattice", "detect_lattice", "signed_family", "signed_targets", "wrap",
-           "MIN_SPACING_PX"]
+__all__ = ["TagLattice", "detect_lattice", "mean_spacing", "signed_family", "signed_targets",
+           "wrap", "MIN_SPACING_PX"]
 
 MIN_SPACING_PX = 3.0
 """Smallest tag spacing (pixels) a Gabor bank can resolve without aliasing."""
@@ -196,7 +196,7 @@ def signed_targets(
     c = np.angle(np.mean(np.exp(1j * (phi - linear)), axis=0))
     pred = (linear + c + wrap(phi - linear - c)) @ a.T / 2
     seen = np.isfinite(measured)
-    diff = np.where(seen, np.exp(1j * np.where(seen, measured - pred, 0.0)), 0.0)
+    diff = seen * np.exp(1j * np.where(seen, measured - pred, 0.0))
     count = np.maximum(seen.sum(axis=0), 1)
     # the offset modulo pi from the doubled differences (robust to a point off by a half
     # period), then the global sign from the differences themselves
@@ -204,6 +204,11 @@ def signed_targets(
     mean = np.sum(diff * np.exp(-1j * offset), axis=0) / count
     offset = offset + np.pi * (mean.real < 0)
     return wrap(pred + offset), np.abs(mean)
+
+
+def mean_spacing(k: np.ndarray) -> float:
+    """Mean tag spacing, pixels, of tag sets with wave vectors ``k`` (D, 2), rad/pixel."""
+    return float(np.mean(2 * np.pi / np.hypot(*np.asarray(k, float).T)))
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .harp import limit_steps
-from .lattice import signed_targets, wrap
+from .lattice import mean_spacing, signed_targets, wrap
 
 __all__ = ["MAX_JUMP_TAGS", "DenseRefiner", "LocalTagFit", "WaveVectorFit", "dense_grid",
            "local_gradients", "refine_points"]
@@ -377,7 +377,7 @@ class DenseRefiner:
         self.k0 = np.broadcast_to(self.nominal, (n, 2, 2))
         self.k = self.k0.copy()
         self.target, _, self.ok = self.fit(image, certainty, self.points, self.k0)
-        spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
+        spacing = mean_spacing(self.nominal)
         tree = cKDTree(self.points)
         step = float(np.median(tree.query(self.points, k=2)[0][:, 1]))
         reach = max(radius * spacing, 1.5 * step)
@@ -411,9 +411,9 @@ class DenseRefiner:
         enough myocardium (:func:`~sdm_logic.tagging.lattice.signed_targets`).
         """
         old = self.nominal
-        old_spacing = float(np.mean(2 * np.pi / np.hypot(*old.T)))
+        old_spacing = mean_spacing(old)
         self.nominal = np.asarray(nominal, float)
-        new_spacing = float(np.mean(2 * np.pi / np.hypot(*self.nominal.T)))
+        new_spacing = mean_spacing(self.nominal)
         self.wave_fit = WaveVectorFit(new_spacing)
         sane, inv = self._inverse_gradients(positions)
         self.k0 = np.broadcast_to(self.nominal, (len(self.points), 2, 2))

@@ -31,7 +31,7 @@ from ..imageio import CinePlane, CineStudy, PlaneGeometry
 from .cavity import complete_to_cavity
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
-from .lattice import TagLattice, noise_sigma, signed_family, signed_targets
+from .lattice import TagLattice, mean_spacing, noise_sigma, signed_family, signed_targets
 from .options import MAX_MOTION_TAGS, TrackingOptions
 from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
@@ -208,7 +208,7 @@ class _PlaneTracker:
         k = lattice.wavevectors
         self.k, self.opt, self.name, self.geometry, self.m = k, opt, name, geometry, m
         self.dense_spacing = dense_spacing
-        self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
+        self.spacing = mean_spacing(k)
         self.motion_px = MAX_MOTION_TAGS * self.spacing if opt.max_motion is None \
             else opt.max_motion / float(geometry.spacing.min())
         jj, ii = np.nonzero(dilate(m, self.motion_px + 2))
@@ -227,7 +227,7 @@ class _PlaneTracker:
     def _filter(self, k: np.ndarray) -> GaborFilter:
         """The Gabor bank of tag sets ``k`` (D, 2) on the crop."""
         opt = self.opt
-        spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
+        spacing = mean_spacing(k)
         banks = [gabor_bank(kd, **opt.bank) for kd in k]
         # the certainty keeps motion_px + 2 pixels from the crop edges: no wrap-around padding
         exact = opt.masked and 2 * (self.motion_px + 2) >= 3 * opt.sigma * spacing
@@ -375,7 +375,7 @@ class _PlaneTracker:
         phase_c, _, amp_c = field.sample(self.xc[t, :self.n_tag])
         self.tgt_c = signed_targets(self.tgt_c, a, phase_c, self.ctrl, self.k)[0]
         self.tgt_d, self.handoff, self.k, self.filt = tgt_d, t, k, filt
-        self.spacing = float(np.mean(2 * np.pi / np.hypot(*k.T)))
+        self.spacing = mean_spacing(k)
         self.amp_ref = np.median(amp_c, axis=0)
         if self.refiner is not None:
             self.refiner.hand_off(k, a, self.frames[t], self._fit_certainty(t), self.xc[t])
