@@ -32,9 +32,11 @@ An experiment on private hooks, not an API.
 from __future__ import annotations
 
 import argparse
+import contextlib
 
 import numpy as np
 from bench_spamm_fading import oracle_wavevectors, radial_slope, true_wavevectors
+from scipy.spatial import cKDTree
 
 from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.tagging import TagOptions, TrackingOptions, refine, tracking
@@ -162,7 +164,6 @@ ROWS = [
     {"image": "folded"},
     {"image": "folded", "curvature": False},
     {"image": "folded", "steps": 4},
-    {"image": "folded", "certainty": "tracker"},
     {"image": "phantom"},
     {"image": "phantom", "certainty": "tracker"},
     {"image": "phantom", "certainty": "tracker", "targets": "ED fit"},
@@ -176,9 +177,10 @@ ROWS = [
 ]
 
 
-def tracking_split(ph, n: int, frame: int) -> None:
-    """Print the refiner's own call in ``frame`` of an oracle-wave-vector run, one input at a time
-    set to the truth: slope of its dense points' results (valid ones; all) against the truth's."""
+def tracking_split(ph, n: int, frame: int, oracle: bool) -> None:
+    """Print the refiner's first call in ``frame`` of a tracking run (``oracle``: with the true
+    wave vectors), one input at a time set to the truth: slope of its dense points' results
+    (valid ones; all) against the truth's."""
     plane = ph.study.planes[n]
     inside = synthetic(ph, n, frame)[1]
     state, tracker_step, refiner_step = {}, tracking._PlaneTracker.step, refine.DenseRefiner.step
@@ -189,12 +191,13 @@ def tracking_split(ph, n: int, frame: int) -> None:
 
     def split(self, image, certainty, robust):
         if state["t"] == frame:
+            print(f"{'true' if oracle else 'own'} wave vectors:", end=" ")
             _print_split(ph, n, frame, state["tracker"], self, image, certainty, robust, inside)
         return refiner_step(self, image, certainty, robust)
 
     tracking._PlaneTracker.step, refine.DenseRefiner.step = capture, split
     try:
-        with oracle_wavevectors(ph, n):
+        with oracle_wavevectors(ph, n) if oracle else contextlib.nullcontext():
             tracking.track_plane(plane.images, plane.labels == ph.study.myocardium_label,
                                  plane.geometry, dense_spacing="auto", name=plane.name)
     finally:
@@ -202,7 +205,7 @@ def tracking_split(ph, n: int, frame: int) -> None:
 
 
 def _print_split(ph, n, frame, tracker, refiner, image, certainty, robust, inside) -> None:
-    """The body of :func:`tracking_split` at its frame (the oracle is active)."""
+    """The body of :func:`tracking_split` at its frame (within the run)."""
     lo, crop = tracker.lo, tracker.crop
     truth = ph.apparent_inplane(n, refiner.points + lo, frame) - lo
     dense = (np.arange(len(truth)) >= tracker.n_tag) & np.all(np.isfinite(truth), axis=1)
@@ -211,6 +214,8 @@ def _print_split(ph, n, frame, tracker, refiner, image, certainty, robust, insid
     def inputs(x):
         sane, inv = refiner._inverse_gradients(x)
         k = np.where(sane[:, None, None], refiner.k0 @ inv, refiner.k)
+        if refiner.wave_fit is not None:  # the oracle returns k
+            k = refiner._image_wavevectors(image, certainty, x, k)
         grad = refine.local_gradients(refiner.points, k, refiner.nbr, refiner.use)
         return k, np.where(sane[:, None, None, None], np.einsum("nabc,ncd->nabd", grad, inv), 0)
 
@@ -241,7 +246,7 @@ def _print_split(ph, n, frame, tracker, refiner, image, certainty, robust, insid
     print("  certainty sums:", {c: round(float(w.sum())) for c, w in certainties.items()})
     ed = refiner.points[dense]
     true_slope = radial_slope(ed, truth[dense])
-    print(f"{ph.study.planes[n].name} frame {frame}, the refiner's call with true wave vectors:"
+    print(f"{ph.study.planes[n].name} frame {frame}, the refiner's first fit:"
           f" dense-point slope valid / all (truth {true_slope:+.3f})")
     for label, kw in rows.items():
         seed = np.where(np.isfinite(kw.get("seed", start)), kw.get("seed", start), start)
@@ -253,31 +258,31 @@ def _print_split(ph, n, frame, tracker, refiner, image, certainty, robust, insid
         print(f"  {label:42s} {radial_slope(refiner.points[v], x[v]):+.3f}"
               f" (truth {radial_slope(refiner.points[v], truth[v]):+.3f}) /"
               f" {radial_slope(ed, x[dense]):+.3f}, valid {v.sum() / dense.sum():.2f}")
-    # a second pass from the first's results, its certainty from the ED pixels moved by the
-    # first pass's corrections (median over the refiner's accepted points within reach)
+    # tried, not kept: a second fit from the first fit's results, under the tracked pixels
+    # moved by its corrections (the median over the 8 nearest refiner points accepted)
     x, res = refine.refine_points(refiner.fit, image, certainty, start, k, refiner.target,
                                   refiner.nominal, dk=dk)
     good = refiner.ok & (res < refiner.tol) & (np.hypot(*(x - robust).T) <= refiner.max_jump)
-    from scipy.spatial import cKDTree
-    tree = cKDTree(refiner.points[good])
-    corr = (x - robust)[good]
-    for reach in (1.0, 1.5, 2.5):
-        d, i = tree.query(tracker.dense, k=8, distance_upper_bound=reach * tracker.spacing / 1.41)
-        ok = np.isfinite(d)
-        c = np.where(ok[..., None], corr[np.minimum(i, len(corr) - 1)], np.nan)
-        c = np.nan_to_num(np.nanmedian(c, axis=1))
-        cert2 = complete_to_cavity(image, tracking._certainty(tracker.xd[frame] + c,
-                                   certainty.shape, tracking._REACH), tracker.spacing,
-                                   tracker.sigma[frame])
-        for seed in (start, x):
-            x2, res2 = refine.refine_points(refiner.fit, image, cert2, seed, k, refiner.target,
-                                            refiner.nominal, dk=dk)
-            g2 = refiner.ok & (res2 < refiner.tol) & (np.hypot(*(x2 - robust).T) <= refiner.max_jump)
-            v = dense & g2
-            print(f"  second pass reach {reach} from {'start' if seed is start else 'x'}"
-                  f" sum {cert2.sum():.0f}: {radial_slope(refiner.points[v], x2[v]):+.3f}"
-                  f" (truth {radial_slope(refiner.points[v], truth[v]):+.3f}) /"
-                  f" {radial_slope(ed, x2[dense]):+.3f}, valid {v.sum() / dense.sum():.2f}")
+    idx = cKDTree(refiner.points).query(tracker.dense, k=8)[1]
+    near = np.where(good[idx][..., None], (x - robust)[idx], np.nan)
+    with np.errstate(invalid="ignore"):
+        moved = tracker.xd[frame] + np.nan_to_num(np.nanmedian(near, axis=1))
+    again = complete_to_cavity(image, tracking._certainty(moved, certainty.shape, tracking._REACH),
+                               tracker.spacing, tracker.sigma[frame])
+    for label, k2 in (("second fit, the first's wave vectors", k),
+                      ("second fit, wave vectors fitted again", refiner._image_wavevectors(
+                          image, again, x, k))):
+        dk2 = refine.local_gradients(refiner.points, k2, refiner.nbr, refiner.use)
+        sane, inv = refiner._inverse_gradients(start)
+        dk2 = np.where(sane[:, None, None, None], np.einsum("nabc,ncd->nabd", dk2, inv), 0)
+        x2, res2 = refine.refine_points(refiner.fit, image, again, x, k2, refiner.target,
+                                        refiner.nominal, dk=dk2)
+        v = dense & refiner.ok & (res2 < refiner.tol) \
+            & (np.hypot(*(x2 - robust).T) <= refiner.max_jump)
+        print(f"  {label:42s} {radial_slope(refiner.points[v], x2[v]):+.3f}"
+              f" (truth {radial_slope(refiner.points[v], truth[v]):+.3f}) /"
+              f" {radial_slope(ed, x2[dense]):+.3f}, valid {v.sum() / dense.sum():.2f}"
+              f" (certainty sum {again.sum():.0f})")
     print(f"  {'start (robust + offset)':42s} {radial_slope(ed, start[dense]):+.3f}")
 
 
@@ -298,7 +303,8 @@ def main() -> None:
           " radial error by wall quarter endo..epi (px)")
     for kw in ROWS if args.rows else []:
         print(setup.row(**kw), flush=True)
-    tracking_split(ph, n, frame)
+    for oracle in (True, False):
+        tracking_split(ph, n, frame, oracle)
 
 
 if __name__ == "__main__":

@@ -385,56 +385,6 @@ def test_refiner_keeps_the_radial_stretch_of_a_thickening_ring_after_the_hand_of
     assert abs(bias[0]) < 0.06 and abs(bias[1]) < 0.02
 
 
-def test_refiner_fits_again_under_the_myocardium_moved_by_its_corrections():
-    """After the hand-off the Gabor-tracked myocardium lags a thickening wall, and the local
-    fits of the endocardial points under-report the thickening where their windows miss it.
-    A thickening ring (as above, signed 1-1 SPAMM at f = 0.3, no noise) whose robust
-    positions and tracked pixels lag by 35 % of the motion: the pixels carried by the
-    refiner's corrections (``carry``) lie nearer the truth, and the fit again under them
-    (``repeat``) is nearer the true radial positions than the first fit."""
-    from sdm_logic.tagging.tracking import _certainty
-
-    size, spacing, c = 72, 7.0, np.array([35.7, 36.2])
-    r_in, r_out, endo, lam_l, lag = 12.0, 22.0, 9.0, 0.85, 0.35
-    th = np.deg2rad([45.0, -45.0])
-    k0 = 2 * np.pi / spacing * np.stack([np.cos(th), np.sin(th)], 1)
-    jj, ii = np.mgrid[0:size, 0:size]
-    x = np.stack([ii.ravel(), jj.ravel()], 1).astype(float)
-
-    def es(p):  # end-systolic positions of ED points p (N, 2): the area divided by lam_l
-        r = np.hypot(*(p - c).T)
-        return c + (p - c) * (np.sqrt(endo**2 + (r**2 - r_in**2) / lam_l) / r)[:, None]
-
-    def tags(X, f, inside):
-        g = np.prod(np.cos(0.5 * X @ k0.T), axis=1)
-        return np.where(inside, np.abs(f * g + 1 - f), 0.0).reshape(size, size)
-
-    rs = np.hypot(*(x - c).T)
-    ed_ring = (rs >= r_in) & (rs <= r_out)
-    ed_radius = np.sqrt(np.maximum(r_in**2 + lam_l * (rs**2 - endo**2), 0))
-    es_ring = (ed_radius >= r_in) & (ed_radius <= r_out) & (rs >= endo)
-    frame = tags(c + (x - c) * (ed_radius / np.maximum(rs, 1e-9))[:, None], 0.3, es_ring)
-    pts = x[ed_ring & (x[:, 0] % 3 == 0) & (x[:, 1] % 3 == 0)]
-    refiner = DenseRefiner(0.5 * spacing, k0, tags(x, 1.0, ed_ring),
-                           ed_ring.reshape(size, size).astype(float), pts)
-    truth, pixels = es(pts), x[ed_ring]
-    refiner.hand_off(*signed_family(k0), frame, es_ring.reshape(size, size).astype(float), truth)
-    robust = truth + lag * (pts - truth)
-    lagging = es(pixels) + lag * (pixels - es(pixels))
-    first = refiner.step(frame, _certainty(lagging, frame.shape, 0.8), robust)
-    carried = refiner.carry(pixels, lagging)
-    again = refiner.repeat(frame, _certainty(carried, frame.shape, 0.8), robust)
-    dist = [np.median(np.hypot(*(p - es(pixels)).T)) for p in (lagging, carried)]
-    assert dist[1] < 0.6 * dist[0]
-    radial = []
-    for placed, residual in (first, again):
-        good = np.isfinite(residual)
-        assert good.mean() > 0.85
-        err = np.sum((placed - truth) * (truth - c), axis=1) / np.hypot(*(truth - c).T)
-        radial.append(np.median(np.abs(err[good])))
-    assert radial[1] < 0.8 * radial[0]
-
-
 def test_local_gradients_of_an_affine_map():
     rng = np.random.default_rng(4)
     ref = rng.uniform(0, 20, (40, 2))

@@ -378,9 +378,9 @@ class DenseRefiner:
         self.k = self.k0.copy()
         self.target, _, self.ok = self.fit(image, certainty, self.points, self.k0)
         spacing = mean_spacing(self.nominal)
-        self.tree = tree = cKDTree(self.points)
+        tree = cKDTree(self.points)
         step = float(np.median(tree.query(self.points, k=2)[0][:, 1]))
-        self.reach = reach = max(radius * spacing, 1.5 * step)
+        reach = max(radius * spacing, 1.5 * step)
         count = max(len(c) for c in tree.query_ball_point(self.points, reach))
         dist, self.nbr = tree.query(self.points, k=count, distance_upper_bound=reach)
         self.nbr, dist = self.nbr.reshape(n, -1), dist.reshape(n, -1)
@@ -388,7 +388,6 @@ class DenseRefiner:
         self.nbr[~self.use] = 0
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
-        self.accepted = np.zeros(n, bool)  # of the last step
         self.wave_fit: WaveVectorFit | None = None  # set by the hand-off
 
     def _inverse_gradients(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -453,59 +452,12 @@ class DenseRefiner:
         k = np.where(sane[:, None, None], self.k0 @ inv, self.k)
         if self.wave_fit is not None:
             k = self._image_wavevectors(image, certainty, start, k)
-        x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,
-                               dk=self._curvature(k, sane, inv))
-        self._last = x, k, sane, inv
-        return self._accept(x, res, k, robust)
-
-    def _curvature(self, k: np.ndarray, sane: np.ndarray, inv: np.ndarray) -> np.ndarray:
-        """``d k / d x`` (N, 2, 2, 2) of wave vectors ``k`` (N, 2, 2): their fit over the
-        neighbors' ED positions times ``dX/dx = F^-1`` (``inv``); zero where not ``sane``."""
+        # d k / d x: the fit of k over the neighbors' ED positions, times dX/dx = F^-1
         dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)
-        return np.where(sane[:, None, None, None], dk, 0.0)
-
-    def repeat(
-        self, image: np.ndarray, certainty: np.ndarray, robust: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`step` once more in the same frame, from its results, under another certainty.
-
-        A Newton step from the last step's found positions under ``certainty``
-        (rows, cols), e.g. the tracked myocardium moved by the last step's corrections
-        (:meth:`carry`), with the wave vectors fitted again there after a hand-off (else
-        the last step's); ``robust`` (N, 2) as in :meth:`step`.  Returns the same as
-        :meth:`step`.
-        """
-        x, k, sane, inv = self._last
-        if self.wave_fit is not None:
-            k = self._image_wavevectors(image, certainty, x, k)
-        x, res = refine_points(self.fit, image, certainty, x, k, self.target, self.nominal,
-                               dk=self._curvature(k, sane, inv))
-        return self._accept(x, res, k, robust)
-
-    def carry(self, ed: np.ndarray, moved: np.ndarray) -> np.ndarray:
-        """Positions ``moved`` (M, 2) of ED pixels ``ed`` (M, 2) plus the last corrections.
-
-        A pixel's correction is the median of the last accepted corrections (refined
-        minus robust position) of the nearest points (in ED, within the neighborhood
-        of the deformation-gradient fits); none where no such point was accepted.
-        """
-        dist, idx = self.tree.query(ed, k=min(8, len(self.points)),
-                                    distance_upper_bound=self.reach)
-        idx = np.minimum(idx, len(self.points) - 1).reshape(len(ed), -1)
-        use = np.isfinite(dist).reshape(len(ed), -1) & self.accepted[idx]
-        any_use = use.any(axis=1)
-        offset = np.where(use[..., None], self.offset[idx], np.nan)
-        with np.errstate(invalid="ignore"):  # an all-NaN row: no correction
-            median = np.nanmedian(offset[any_use], axis=1)
-        out = np.array(moved, float)
-        out[any_use] += median
-        return out
-
-    def _accept(self, x, res, k, robust) -> tuple[np.ndarray, np.ndarray]:
-        """Keep the results (N, 2) with residuals (N,) that pass the checks (the docstring of
-        the class) as the points' corrections and wave vectors ``k`` (N, 2, 2)."""
+        dk = np.where(sane[:, None, None, None], dk, 0.0)
+        x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,
+                               dk=dk)
         good = self.ok & (res < self.tol) & (np.hypot(*(x - robust).T) <= self.max_jump)
-        self.accepted = good
         self.k = np.where(good[:, None, None], k, self.k)
         self.offset = np.where(good[:, None], x - robust, self.offset)
         return np.where(good[:, None], x, robust), np.where(good, res, np.inf)

@@ -316,11 +316,8 @@ class _PlaneTracker:
         x, res, amp, dev = _control_step(field, self.tgt_c, prior, self.xc[t - 1, :n_tag], k, sp)
         x_s, res_s = xd[t, sel], np.full(len(sel), np.inf)
         if self.refiner is not None:
-            robust = np.concatenate([x, x_s])
-            xr, rr = self.refiner.step(self.frames[t], self._fit_certainty(t), robust)
-            if self.handoff is not None:  # the signed family: see _fit_certainty
-                moved = self.refiner.carry(self.dense, xd[t])
-                xr, rr = self.refiner.repeat(self.frames[t], self._fit_certainty(t, moved), robust)
+            xr, rr = self.refiner.step(self.frames[t], self._fit_certainty(t),
+                                       np.concatenate([x, x_s]))
             placed = np.isfinite(rr[:n_tag])  # else the tag point keeps its Gabor position
             x[placed], res[placed] = xr[:n_tag][placed], rr[:n_tag][placed]
             x_s, res_s = xr[n_tag:], rr[n_tag:]
@@ -391,19 +388,10 @@ class _PlaneTracker:
             points = _spread_along(points, points - self.dense, self.k[0])
         return _certainty(points, self.cm.shape, _REACH, self.opt.mask_erosion)
 
-    def _fit_certainty(self, t: int, moved: np.ndarray | None = None) -> np.ndarray:
+    def _fit_certainty(self, t: int) -> np.ndarray:
         """Myocardium weights (rows, cols) of the local tag fits in frame ``t``: the tracked
-        pixels (``moved`` (N, 2), default ``xd[t]``), completed up to the blood pool's edge
-        (:mod:`.cavity`).
-
-        After the hand-off to the signed SPAMM family the Gabor-tracked pixels lag the
-        thickening wall (a tenth of the end-systolic myocardium is missing from them on the
-        human phantom's SA4), and the local fits under-report the thickening where their
-        window misses it; there the refiner fits a second time under the tracked pixels
-        moved by its first fit's corrections (:meth:`DenseRefiner.carry`).
-        """
-        moved = self.xd[t] if moved is None else moved
-        return complete_to_cavity(self.frames[t], _certainty(moved, self.cm.shape, _REACH),
+        pixels, completed up to the blood pool's edge (:mod:`.cavity`)."""
+        return complete_to_cavity(self.frames[t], _certainty(self.xd[t], self.cm.shape, _REACH),
                                   self.spacing, self.sigma[t])
 
     def _noise(self, t: int, certainty: np.ndarray | None) -> float | np.ndarray:
