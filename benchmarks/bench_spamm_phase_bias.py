@@ -1,6 +1,6 @@
 """Where the human SPAMM tracks lose the wall thickening once the wave vectors are right.
 
-    python benchmarks/bench_spamm_phase_bias.py [--plane SA4] [--frame ES]
+    python benchmarks/bench_spamm_phase_bias.py [--plane SA4] [--frame ES] [--no-rows]
 
 The dense refiner (:class:`~sdm_logic.tagging.refine.DenseRefiner`) given the
 phantom's true wave vectors still under-reports the radial stretch after the
@@ -25,6 +25,12 @@ pixels.  The rows switch on one real-world ingredient at a time:
   :func:`~sdm_logic.tagging.lattice.signed_targets`;
 - the window (x the tracker's ``dense_sigma`` x tag spacing), the phase curvature
   ``dk`` (true or none) and the Newton steps (1 = the linearization, 4 = converged).
+
+Then (:func:`tracking_split`) the refiner's first fit in that frame of a tracking run,
+with the true wave vectors (``oracle_wavevectors`` of ``bench_spamm_fading.py``) and with
+its own, is repeated with one input at a time set to the truth (certainty, start, wave
+vectors, Newton steps), and with a second fit under the tracked pixels moved by the first
+fit's corrections (tried, not kept).
 
 An experiment on private hooks, not an API.
 """
