@@ -599,6 +599,28 @@ def test_human_stripe_plane_stays_on_the_material_through_the_handoff():
     assert kept.mean(axis=1).min() < 0.85  # the hand-off happened: the faded stripes lose points
 
 
+def test_apical_human_spamm_slice_keeps_its_tracks_after_end_systole():
+    """The human preset's apical SA7 alone (magnitude SPAMM, T1 ~1 s, 1.3 mm pixels, wall about
+    one signed-family period across): measured over the one-pixel eroded certainty of its
+    tracked pixels, whose boundary grows ragged in the transition, the signed family never
+    passed the hand-off test and the fading tag family's tracks ran away (0.25 of them valid
+    after ES, 3.4 px off).  Its filters see the tracked myocardium uneroded."""
+    phantom_mod = pytest.importorskip("sdm_logic.phantom")
+    params = phantom_mod.PhantomParameters.preset("human", n_sa=1, sa_base_offset=62.0,
+                                                  la_angles_deg=())
+    ph = phantom_mod.simulate(params, seed=0)
+    plane = ph.study.planes[0]
+    tracks = track_plane(plane.images, plane.labels == ph.study.myocardium_label,
+                         plane.geometry, dense_spacing="auto")
+    truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
+                      for f in range(tracks.n_frames)])
+    err = np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))[ph.es_frame + 1:]
+    seen = np.isfinite(err)
+    valid = tracks.valid[ph.es_frame + 1:] & seen
+    assert valid.sum() / seen.sum() > 0.75
+    assert np.median(err[valid]) < 1.0
+
+
 def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     """Tags fading below half their ED depth: |f cos a cos b + 1 - f| has no energy left at the
     tag frequency; the tracker hands off to (k1 +- k2)/2 and stays on the material, where

@@ -222,6 +222,7 @@ class _PlaneTracker:
         self.sigma = [noise_sigma(frame) for frame in self.frames]  # image noise per frame
         self.dense = np.argwhere(cm)[:, ::-1].astype(float)
         self.handoff: int | None = None  # frame from which the signed family is tracked
+        self.erosion = opt.mask_erosion  # of the filters' certainty, pixels; 0 after the hand-off
         self._setup_ed()
 
     def _filter(self, k: np.ndarray) -> GaborFilter:
@@ -362,7 +363,7 @@ class _PlaneTracker:
         opt, xd = self.opt, self.xd
         k, a = signed_family(self.k)
         filt = self._filter(k)
-        cert = self._moving_certainty(xd[t]) if opt.masked else None
+        cert = self._moving_certainty(xd[t], erode=0.0) if opt.masked else None
         field = PhaseField(filt(self.frames[t], cert))
         noise = filt.noise_amplitude(self.sigma[t], cert)
         phase_d, _, amp_d = field.sample(xd[t])
@@ -374,19 +375,20 @@ class _PlaneTracker:
             return
         phase_c, _, amp_c = field.sample(self.xc[t, :self.n_tag])
         self.tgt_c = signed_targets(self.tgt_c, a, phase_c, self.ctrl, self.k)[0]
-        self.tgt_d, self.handoff, self.k, self.filt = tgt_d, t, k, filt
+        self.tgt_d, self.handoff, self.k, self.filt, self.erosion = tgt_d, t, k, filt, 0.0
         self.spacing = mean_spacing(k)
         self.amp_ref = np.median(amp_c, axis=0)
         if self.refiner is not None:
             self.refiner.hand_off(k, a, self.frames[t], self._fit_certainty(t), self.xc[t])
 
-    def _moving_certainty(self, points: np.ndarray) -> np.ndarray:
+    def _moving_certainty(self, points: np.ndarray, erode: float | None = None) -> np.ndarray:
         """Myocardium weights (rows, cols) of the Gabor filters from the tracked dense pixels
-        ``points`` (N, 2) of a frame, eroded by ``mask_erosion``; stripe planes spread them
-        along the stripes (:func:`_spread_along`), grid planes track both directions."""
+        ``points`` (N, 2) of a frame, eroded by ``erode`` pixels (None: ``mask_erosion`` for
+        the tag family, none for the signed family after the hand-off); stripe planes spread
+        them along the stripes (:func:`_spread_along`), grid planes track both directions."""
         if len(self.k) == 1:
             points = _spread_along(points, points - self.dense, self.k[0])
-        return _certainty(points, self.cm.shape, _REACH, self.opt.mask_erosion)
+        return _certainty(points, self.cm.shape, _REACH, self.erosion if erode is None else erode)
 
     def _fit_certainty(self, t: int) -> np.ndarray:
         """Myocardium weights (rows, cols) of the local tag fits in frame ``t``: the tracked
