@@ -7,7 +7,8 @@ planes with ``track_plane(dense_spacing="auto")`` three ways: the tracker as it
 is; with ``TrackingOptions(mask_erosion=0)`` (the moving certainty never
 eroded); and with the phantom's true myocardium of every frame as the certainty
 (the pixels within 0.8 px of where the phantom shows the ED myocardial pixels,
-eroded by ``mask_erosion``: an experiment on a private hook, not an API).  Per
+eroded as the tracker erodes its own: by ``mask_erosion`` until the hand-off, not
+after it; an experiment on a private hook, not an API).  Per
 plane and variant: the frame of the hand-off to the signed family, the fraction
 of the tracked certainty the erosion removes at ED and at end-systole, and over
 the frames after end-systole the median distance of all points from where the
@@ -36,12 +37,12 @@ def observed(ph, n: int, log: dict, truth: bool):
         frame[0] = t
         step(self, t)
 
-    def certainty(self, points):
+    def certainty(self, points, erode=None):
         if truth and frame[0] > 0:
             true = ph.apparent_inplane(n, self.dense + self.lo, frame[0]) - self.lo
             points = true[np.all(np.isfinite(true), axis=1)]
         full = tracking._certainty(points, self.cm.shape, tracking._REACH)
-        out = moving(self, points)
+        out = moving(self, points, erode)
         log.setdefault(frame[0], 1 - out.sum() / max(full.sum(), 1.0))
         return out
 

@@ -63,7 +63,9 @@ class TrackingOptions:
     mask_erosion : float, default 1.0
         The filters see the tracked myocardium eroded by this many pixels
         (partial-volume boundary pixels and a lagging mask let blood and lung
-        in), >= 0.
+        in), >= 0.  The signed family of magnitude SPAMM sees it uneroded, from
+        the hand-off test on: its period is about the wall's thickness, and
+        the erosion of a ragged tracked boundary took the apical walls' support.
     passes : int, default 2
         Filtering passes per frame (>= 1); each later pass uses the mask of the
         positions just tracked instead of the temporal prediction.
