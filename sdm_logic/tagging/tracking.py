@@ -42,6 +42,9 @@ __all__ = ["ControlTracks", "track_plane", "track_study"]
 _CONVERGED = 0.35  # rad: largest phase residual of a found point
 _NEIGHBORS = 12
 _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
+# a plane whose median tag SNR is below this shows no tags: pure noise gives ~1 (the largest
+# of a filter bank's responses over its noise amplitude), faded tags at the contrast floor 4
+_NO_TAGS_SNR = 2.0
 _HANDOFF_CHECK = 0.9  # look for the signed SPAMM family every frame below this x ED tag SNR
 _HANDOFF_SNR = 6.0  # least tag SNR of the signed family at the hand-off
 _HANDOFF_RATIO = 1.0  # ... and at least the tag family's SNR
@@ -223,6 +226,7 @@ class _PlaneTracker:
         self.dense = np.argwhere(cm)[:, ::-1].astype(float)
         self.handoff: int | None = None  # frame from which the signed family is tracked
         self.erosion = opt.mask_erosion  # of the filters' certainty, pixels; 0 after the hand-off
+        self.held = False  # the last frame showed no tags (see _hold)
         self._setup_ed()
 
     def _filter(self, k: np.ndarray) -> GaborFilter:
@@ -305,6 +309,10 @@ class _PlaneTracker:
     # -------------------------------------------------------------- frames
     def step(self, t: int) -> None:
         """Track every point into frame ``t`` (frames before it are done)."""
+        if self.held and self.opt.handoff and self.handoff is None and t + 1 < len(self.frames):
+            # back from a hold: the tags may have faded past the tag family meanwhile
+            self.xd[t], self.xc[t] = self.xd[t - 1], self.xc[t - 1]
+            self._try_hand_off(t)
         opt, k, sp, xd = self.opt, self.k, self.spacing, self.xd
         pred = xd[t - 1] + 0.5 * (xd[t - 1] - xd[t - 2]) if t >= 2 else xd[0].copy()
         for _ in range(opt.passes):
@@ -312,6 +320,13 @@ class _PlaneTracker:
             field = PhaseField(self.filt(self.frames[t], cert))
             xd[t] = pred = _dense_step(field, pred, self.dense, self.tgt_d, self.nbr_d, k, sp)
         self.maps.append(field.pm)
+        # tag contrast over the point and its dense neighborhood, in noise units
+        noise = self._noise(t, cert)
+        snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
+        self.held = bool(np.median(snr_d) < _NO_TAGS_SNR)
+        if self.held:
+            self._hold(t, snr_d)
+            return
         n_tag, sel = self.n_tag, self.sel
         prior = self.ctrl + np.median((xd[t] - self.dense)[self.nbr_c], axis=1)
         x, res, amp, dev = _control_step(field, self.tgt_c, prior, self.xc[t - 1, :n_tag], k, sp)
@@ -331,9 +346,6 @@ class _PlaneTracker:
         conf = np.clip(np.min(amp / self.amp_ref, axis=1), 0, 1) / (1 + (dev / (0.35 * sp)) ** 4)
         conf[~np.isfinite(self.resid[t])] = 0.0
         self.conf[t] = conf
-        # tag contrast over the point and its dense neighborhood, in noise units
-        noise = self._noise(t, cert)
-        snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
         snr_c = np.min(amp, axis=1) / _sample(noise, self.xc[t])
         self.snr[t] = np.minimum(snr_c, np.median(snr_d[self.nbr_s], axis=1))
         self.snr_dense.append(float(np.median(snr_d)))
@@ -341,6 +353,14 @@ class _PlaneTracker:
         if self.opt.handoff and self.handoff is None and (faded or t % 3 == 0) \
                 and t + 1 < len(self.frames):
             self._try_hand_off(t)
+
+    def _hold(self, t: int, snr_d: np.ndarray) -> None:
+        """Frame ``t`` shows the plane no tags (its material left the slab, as a basal slice's
+        does in systole; ``snr_d`` (N,) the dense pixels' tag SNR): searches would follow the
+        noise, so every point keeps its last position, unobserved, until the tags return."""
+        self.xd[t], self.xc[t] = self.xd[t - 1], self.xc[t - 1]
+        self.resid[t], self.conf[t], self.snr[t] = np.inf, 0.0, 0.0
+        self.snr_dense.append(float(np.median(snr_d)))
 
     def _try_hand_off(self, t: int) -> None:
         """Track the signed SPAMM family from frame ``t + 1`` on once it carries the tags.
