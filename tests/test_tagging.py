@@ -621,6 +621,31 @@ def test_apical_human_spamm_slice_keeps_its_tracks_after_end_systole():
     assert np.median(err[valid]) < 1.0
 
 
+def test_basal_human_slice_finds_its_tracks_again_when_its_material_returns():
+    """The human preset's basal SA0 alone: its material leaves the slab in systole (frames
+    6-15 show no myocardium) and returns in diastole, with the tags faded past the tag
+    family meanwhile.  Searches over a frame without tags followed the noise, and the tracks
+    came back 9-10 px off (0.19 of them valid in the last third of the cycle).  The points
+    hold their positions while the plane shows no tags and the hand-off is tried when the
+    tags return."""
+    phantom_mod = pytest.importorskip("sdm_logic.phantom")
+    params = phantom_mod.PhantomParameters.preset("human", n_sa=1, la_angles_deg=())
+    ph = phantom_mod.simulate(params, seed=0)
+    plane = ph.study.planes[0]
+    tracks = track_plane(plane.images, plane.labels == ph.study.myocardium_label,
+                         plane.geometry, dense_spacing="auto")
+    truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
+                      for f in range(tracks.n_frames)])
+    err = np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))
+    seen = np.isfinite(err)
+    assert seen[tracks.n_frames // 3].mean() == 0  # the material left the slab
+    late = slice(2 * tracks.n_frames // 3, None)
+    valid = tracks.valid[late] & seen[late]
+    assert valid.sum() / seen[late].sum() > 0.8
+    assert np.median(err[late][valid]) < 1.0
+    assert not tracks.valid[tracks.n_frames // 3].any()  # nothing observed without tags
+
+
 def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     """Tags fading below half their ED depth: |f cos a cos b + 1 - f| has no energy left at the
     tag frequency; the tracker hands off to (k1 +- k2)/2 and stays on the material, where
