@@ -224,7 +224,7 @@ class _PlaneTracker:
         self.frames = imgs[:, crop[0], crop[1]]
         self.sigma = [noise_sigma(frame) for frame in self.frames]  # image noise per frame
         self.dense = np.argwhere(cm)[:, ::-1].astype(float)
-        self.handoff: int | None = None  # frame from which the signed family is tracked
+        self.handoff: int | None = None  # frame whose image resolved the signed family
         self.erosion = opt.mask_erosion  # of the filters' certainty, pixels; 0 after the hand-off
         self.held = False  # the last frame showed no tags (see _hold)
         self._setup_ed()
@@ -309,7 +309,7 @@ class _PlaneTracker:
     # -------------------------------------------------------------- frames
     def step(self, t: int) -> None:
         """Track every point into frame ``t`` (frames before it are done)."""
-        if self.held and self.opt.handoff and self.handoff is None and t + 1 < len(self.frames):
+        if self.held and self.opt.handoff and self.handoff is None:
             # back from a hold: the tags may have faded past the tag family meanwhile
             self.xd[t], self.xc[t] = self.xd[t - 1], self.xc[t - 1]
             self._try_hand_off(t)
@@ -363,7 +363,8 @@ class _PlaneTracker:
         self.snr_dense.append(float(np.median(snr_d)))
 
     def _try_hand_off(self, t: int) -> None:
-        """Track the signed SPAMM family from frame ``t + 1`` on once it carries the tags.
+        """Track the signed SPAMM family from frame ``t + 1`` on once it carries the tags
+        (from frame ``t`` itself on the return from a hold, see :meth:`_hold`).
 
         Magnitude 1-1 SPAMM ``|f cos a cos b + (1 - f)|`` has energy at the tag
         wave vectors only while ``f > 1/2``, and its tag phase is biased by the
