@@ -132,6 +132,7 @@ def run_variant(name: str, seed: int) -> dict:
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "control_points": int(results["l1l2"].used.sum()),
         "model_points": len(results["l1l2"].model.points),
+        "sa_extrapolated_fraction": results["l1l2"].quality.coverage.extrapolated_fraction,
         "methods": {m: _measure(phantom, r, truth, params.infarct) for m, r in results.items()},
     }
 
@@ -218,7 +219,9 @@ def main() -> None:
         m = row["methods"]["l1l2"]
         print(f"{name}: {row['seconds']:.0f} s, {row['peak_memory_mb']:.0f} MB; SDM-L1+L2 ES "
               f"{m['es_error_pct']:.1f} %, Ecc {m['peak_Ecc_error']:+.3f}, Err "
-              f"{m['peak_Err_error']:+.3f}, {m['verdict']}", flush=True)
+              f"{m['peak_Err_error']:+.3f}, {m['verdict']}; "
+              f"{100 * row['sa_extrapolated_fraction']:.0f} % of the model beyond the tracked SA "
+              "slices", flush=True)
         if args.json:  # after every variant: a long run keeps what it measured
             with open(args.json, "w") as f:
                 json.dump(rows, f, indent=1)

@@ -22,7 +22,7 @@ from .crossing import material_targets
 from .errors import CancelledError, InputError, ParameterError
 from .imageio import CineStudy
 from .model import MeshlessModel, build_model
-from .quality import QualityReport, assess, explained_losses, gross_error_flags
+from .quality import QualityReport, assess, explained_losses, gross_error_flags, sa_coverage
 from .solver import METHODS, Fit, Method, SparseDeformableModel
 from .solver.multifrontal import limited_blas
 from .strain import Strain, StrainCurves, compute, curves
@@ -205,7 +205,8 @@ class AnalysisResult:
 
         Lost tracks whose material the fit moved out of their slice, where the
         crossing planes observe that motion, are explained, not counted
-        (:func:`sdm_logic.quality.explained_losses`).
+        (:func:`sdm_logic.quality.explained_losses`); a model mostly beyond its
+        tracked SA slices is questionable (:func:`sdm_logic.quality.sa_coverage`).
         """
         fit, tracks, used, ctrl = self.fit, self.tracks, self.used, self.model.control_idx
         gamma = fit.gamma if np.isfinite(fit.gamma) else 0.1 * self.model.graph.median_distance
@@ -216,6 +217,9 @@ class AnalysisResult:
             self.model.points[ctrl], fit.positions[:, ctrl], valid, plane, gross,
             [p.geometry for p in self.study.planes],
         )
+        sa = [n for n, p in enumerate(self.study.planes) if p.kind == "SA"]
+        coverage = sa_coverage(self.model.points, [self.study.planes[n].geometry for n in sa],
+                               np.isin(sa, plane))
         return assess(
             valid,
             plane,
@@ -225,6 +229,7 @@ class AnalysisResult:
             iterations=fit.n_iter,
             plane_names=[p.name or f"plane {n}" for n, p in enumerate(self.study.planes)],
             explained=explained,
+            coverage=coverage,
         )
 
 

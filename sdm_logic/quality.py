@@ -41,6 +41,15 @@ lost-tracks rules use ``lost_fraction - explained_lost_fraction``, and each
 plane whose explained losses kept frames from being questionable gets an
 informative line among the reasons.
 
+The study's SA coverage (:func:`sa_coverage`) is judged once for all frames:
+the in-plane (radial and circumferential) motion is seen only in the SA slices
+that were tracked, so between two of them the model interpolates it and
+beyond the outermost ones it extrapolates it: the longitudinal variation of
+the twist there is not observed by any plane (an LA plane sees the
+longitudinal and one in-plane direction, never the circumferential motion of
+the wall it cuts).  ``extrapolated_fraction`` is the fraction of the model's
+points that lie, along the SA normal, beyond the span of the tracked SA slabs.
+
 Thresholds (:class:`QualityThresholds`, all dimensionless or radians, so they
 hold at any pixel size, tag spacing or heart size):
 
@@ -60,6 +69,17 @@ hold at any pixel size, tag spacing or heart size):
     rad (1.6 % of a tag period; the tracker accepts a point up to 0.35 rad and a
     converged phase search leaves ~0.003 rad): the typical point then stopped
     short of its phase pair (blurred, wrapped or inconsistent phase).
+:data:`EXTRAPOLATED` ``= 0.5``
+    A study is questionable (whatever its frames) when more than half of the
+    model's myocardium lies beyond its tracked SA slices: most of its
+    in-plane motion is then an extrapolation from one end of the stack (one
+    tracked slice: from a single height), not a measurement.  On the
+    phantom's 3-slice stack 3.3 mm apart, whose outer slices lie above the
+    base and below the apex, only the middle slice is tracked, 89 % of the
+    model lies beyond it and the ES error is 15.6 % of the motion, 2.9 % when
+    the same model points are fitted to the true 3D motion of its tracked
+    points (``benchmarks/bench_sparse_stack.py``); the other protocols of
+    ``benchmarks/bench_protocols.py`` leave at most 31 % beyond their slices.
 ``failed_fraction = 0.5``
     The verdict is ``"failed"`` when, over all frames after end-diastole, more
     than half of the observations are lost and not explained, or more than
@@ -93,8 +113,8 @@ if TYPE_CHECKING:
     from .imageio import PlaneGeometry
 
 __all__ = [
-    "OBSERVING_COSINE", "QualityThresholds", "QualityReport", "Verdict", "assess",
-    "explained_losses", "gross_error_flags",
+    "EXTRAPOLATED", "OBSERVING_COSINE", "QualityThresholds", "QualityReport", "SACoverage",
+    "Verdict", "assess", "explained_losses", "gross_error_flags", "sa_coverage",
 ]
 
 Verdict = Literal["good", "questionable", "failed"]
@@ -129,6 +149,87 @@ class QualityThresholds:
                 raise ParameterError(f"QualityThresholds.{name} must lie in (0, 1)")
         if not (np.isfinite(self.residual) and self.residual > 0):
             raise ParameterError("QualityThresholds.residual must be > 0 rad")
+
+
+EXTRAPOLATED = 0.5
+"""Largest fraction of the model's myocardium beyond the tracked SA slices in a good study."""
+
+
+@dataclass(frozen=True)
+class SACoverage:
+    """How the tracked SA slices cover the model along the SA normal (:func:`sa_coverage`).
+
+    Attributes
+    ----------
+    tracked : int
+        SA planes with tracks in the model.
+    planes : int
+        SA planes of the study.
+    span : float
+        Distance between the outermost tracked SA slabs' outer faces, mm (one
+        slice thickness for a single tracked slice, 0 for none).
+    extent : float
+        Extent of the model's points along the SA normal, mm.
+    extrapolated_fraction : float
+        Fraction of the model's points beyond the span.
+    """
+
+    tracked: int
+    planes: int
+    span: float
+    extent: float
+    extrapolated_fraction: float
+
+
+def sa_coverage(
+    points: np.ndarray, sa_geometries: Sequence[PlaneGeometry], tracked: Sequence[bool]
+) -> SACoverage:
+    """The span of the tracked SA slices along their normal against the model's points.
+
+    Parameters
+    ----------
+    points : ndarray of shape (n, 3)
+        ED model points, mm.
+    sa_geometries : sequence of PlaneGeometry
+        The study's SA planes (parallel: one stack), in any order.
+    tracked : sequence of bool
+        Per SA plane, whether its tracks entered the model.
+
+    Returns
+    -------
+    SACoverage
+        A point is extrapolated when its height along the stack's normal lies
+        beyond every tracked slab (more than half a slice thickness beyond the
+        outermost tracked slice's center).
+    """
+    points, tracked = np.asarray(points, float), np.asarray(tracked, bool)
+    if points.ndim != 2 or points.shape[1] != 3 or not len(points):
+        raise InputError(f"sa_coverage: points must be (n, 3) with n > 0, got {points.shape}")
+    if not sa_geometries or len(tracked) != len(sa_geometries):
+        raise InputError(f"sa_coverage: need one tracked flag per SA plane, got {len(tracked)} "
+                         f"for {len(sa_geometries)} planes")
+    normal = sa_geometries[0].normal
+    height = points @ normal
+    extent = float(np.ptp(height))
+    if not tracked.any():
+        return SACoverage(0, len(tracked), 0.0, extent, 1.0)
+    seen = [g for g, t in zip(sa_geometries, tracked, strict=True) if t]
+    center = np.array([g.origin @ normal for g in seen])
+    half = 0.5 * np.array([g.thickness for g in seen])
+    lo, hi = np.min(center - half), np.max(center + half)
+    out = float(np.mean((height < lo) | (height > hi)))
+    return SACoverage(int(tracked.sum()), len(tracked), float(hi - lo), extent, out)
+
+
+def _coverage_reasons(coverage: SACoverage | None) -> list[str]:
+    """The reason for a questionable SA coverage (empty when covered or unknown)."""
+    if coverage is None or coverage.extrapolated_fraction <= EXTRAPOLATED:
+        return []
+    c = coverage
+    return [f"SA coverage: {_percent(c.extrapolated_fraction)} of the model's myocardium lies "
+            f"beyond the {c.tracked} tracked of {c.planes} SA slices (they span {c.span:.3g} "
+            f"of its {c.extent:.3g} mm along the stack; limit {_percent(EXTRAPOLATED)}): its "
+            "in-plane motion there is extrapolated, not observed"]
 
 
 @dataclass(frozen=True)
@@ -168,6 +269,9 @@ class QualityReport:
     overall_gross : float
         Fraction of the observed ones after ED flagged as gross errors.
     thresholds : QualityThresholds
+    coverage : SACoverage or None
+        The tracked SA slices' coverage of the model (:func:`sa_coverage`);
+        None when not assessed.
     """
 
     verdict: Verdict
@@ -184,6 +288,7 @@ class QualityReport:
     overall_explained: float
     overall_gross: float
     thresholds: QualityThresholds
+    coverage: SACoverage | None = None
 
     @property
     def questionable_frames(self) -> list[int]:
@@ -213,6 +318,8 @@ class QualityReport:
             },
             "per_plane": per_plane,
             "thresholds": asdict(self.thresholds),
+            "sa_coverage": None if self.coverage is None else {
+                **asdict(self.coverage), "limit": EXTRAPOLATED},
         }
 
 
@@ -403,6 +510,7 @@ def assess(
     plane_names: list[str],
     thresholds: QualityThresholds | None = None,
     explained: np.ndarray | None = None,
+    coverage: SACoverage | None = None,
 ) -> QualityReport:
     """Quality verdict of an analysis from its tracks and its fit.
 
@@ -428,6 +536,10 @@ def assess(
         Lost tracks explained by through-plane motion out of their slice
         (:func:`explained_losses`): reported, not counted as lost.  None:
         no loss is explained.
+    coverage : SACoverage, optional
+        The tracked SA slices' coverage of the model (:func:`sa_coverage`):
+        more than :data:`EXTRAPOLATED` of the model beyond them makes a study
+        that did not fail questionable.  None: not assessed.
 
     Returns
     -------
@@ -459,11 +571,14 @@ def assess(
     overall_gross = float((gross[1:] & after).sum() / max(after.sum(), 1))
     failed = _failed_reasons(converged, iterations, overall_lost - overall_explained,
                              overall_gross, bad, lim)
-    verdict: Verdict = "failed" if failed else "questionable" if bad.any() else "good"
+    uncovered = _coverage_reasons(coverage)
+    reasons = uncovered + reasons
+    verdict: Verdict = ("failed" if failed else "questionable" if bad.any() or uncovered
+                        else "good")
     reasons += _explained_reasons(names, lost, expl, explained, plane, idx, lim.lost)
     return QualityReport(
         verdict, failed + reasons, names, lost, expl, frac, med, bad, bool(converged),
-        int(iterations), overall_lost, overall_explained, overall_gross, lim,
+        int(iterations), overall_lost, overall_explained, overall_gross, lim, coverage,
     )
 
 

@@ -13,7 +13,14 @@ from sdm_logic.errors import InputError, ParameterError
 from sdm_logic.imageio import PlaneGeometry
 from sdm_logic.phantom import PhantomParameters, simulate, write_phantom
 from sdm_logic.pipeline import SDMParameters, analyze
-from sdm_logic.quality import QualityThresholds, assess, explained_losses, gross_error_flags
+from sdm_logic.quality import (
+    EXTRAPOLATED,
+    QualityThresholds,
+    assess,
+    explained_losses,
+    gross_error_flags,
+    sa_coverage,
+)
 from sdm_logic.report import write_summary
 from sdm_logic.tagging import ControlTracks
 from sdm_logic.testing import shuffled_frames, untagged_from
@@ -340,3 +347,63 @@ def test_tags_destroyed_in_the_basal_slice_are_not_explained(basal):
     assert q.verdict != "good" and 1 in q.questionable_frames
     assert any(r.startswith("SA0: tracks lost (not explained by through-plane motion) above 50 %")
                for r in q.reasons)
+
+
+def _stack(heights, thickness=1.0):
+    """SA planes normal to z at the given heights, mm."""
+    return [PlaneGeometry(origin=(0.0, 0.0, h), direction=np.eye(3), spacing=(0.5, 0.5),
+                          thickness=thickness) for h in heights]
+
+
+def test_sa_coverage_counts_the_model_beyond_the_tracked_slices():
+    """Points at heights 0.05..9.95 mm; slabs 1 mm thick at 2, 5 and 8 mm."""
+    points = np.c_[np.zeros((100, 2)), np.arange(100) * 0.1 + 0.05]
+    sa = _stack([8.0, 2.0, 5.0])  # any order
+    c = sa_coverage(points, sa, [True, True, True])
+    assert (c.tracked, c.planes) == (3, 3)
+    assert c.span == pytest.approx(7.0) and c.extent == pytest.approx(9.9)
+    assert c.extrapolated_fraction == pytest.approx(0.30)  # below 1.5 and above 8.5 mm
+    only_middle = sa_coverage(points, sa, [False, False, True])
+    assert only_middle.extrapolated_fraction == pytest.approx(0.90)
+    assert only_middle.span == pytest.approx(1.0) and only_middle.tracked == 1
+    assert sa_coverage(points, sa, [False] * 3).extrapolated_fraction == 1.0
+    with pytest.raises(InputError, match="one tracked flag per SA plane"):
+        sa_coverage(points, sa, [True])
+
+
+def test_sa_coverage_over_the_limit_is_questionable_with_a_reason():
+    points = np.c_[np.zeros((100, 2)), np.arange(100) * 0.1 + 0.05]
+    sa = _stack([8.0, 2.0, 5.0])
+    covered = _assess(*_clean(), coverage=sa_coverage(points, sa, [True] * 3))
+    assert (covered.verdict, covered.reasons) == ("good", [])
+    q = _assess(*_clean(), coverage=sa_coverage(points, sa, [False, False, True]))
+    assert q.verdict == "questionable" and q.questionable_frames == []
+    assert q.reasons == ["SA coverage: 90 % of the model's myocardium lies beyond the 1 tracked "
+                         "of 3 SA slices (they span 1 of its 9.9 mm along the stack; limit "
+                         "50 %): its in-plane motion there is extrapolated, not observed"]
+    d = q.to_dict()["sa_coverage"]
+    assert d["extrapolated_fraction"] == pytest.approx(0.9) and d["limit"] == EXTRAPOLATED
+    valid, plane, gross, residual = _clean()
+    valid[1:, :PER_PLANE] = False  # SA1 lost from frame 1 on: failed stays failed
+    assert _assess(valid, plane, gross, residual, coverage=q.coverage).verdict == "failed"
+
+
+def test_three_slices_one_in_the_heart_are_not_good():
+    """3 SA slices 3.3 mm apart, from above the base to below the apex, 2 LA planes.
+
+    Only the middle slice cuts the myocardium; the truth agrees that the study
+    cannot give the motion: the ES median error exceeds 8 % of the true motion
+    (15.6 % on the full-size benchmark variant) while every frame's figures pass.
+    """
+    phantom = simulate(replace(SMALL, n_sa=3, sa_spacing=3.3, sa_base_offset=-0.4), seed=0)
+    res = analyze(phantom.study, LDM)
+    q = res.quality
+    assert q.coverage.tracked == 1 and q.coverage.extrapolated_fraction > EXTRAPOLATED
+    assert q.verdict == "questionable" and q.questionable_frames == []
+    assert q.reasons[0].startswith("SA coverage: ")
+    es = phantom.es_frame
+    true = phantom.motion.forward(res.model.points, es)
+    ok = np.isfinite(true).all(axis=1)
+    err = np.linalg.norm(res.positions[es, ok] - true[ok], axis=1)
+    assert np.median(err) > 0.08 * np.median(np.linalg.norm(true[ok] - res.model.points[ok],
+                                                            axis=1))
