@@ -17,9 +17,12 @@ analyzes it with SDM-L1+L2 and prints:
   median true ES motion, peak mid-ventricular Ecc / Err minus the truth): the
   analysis, oracle tracks of the material points' true in-plane positions
   (perfect tracking, the observation model's floor) and the true 3D positions
-  of the control points (every component of every tracked point observed):
-  what is left then is the interpolation between the observed planes, a
-  limit of the data, not of the tracking.
+  of the control points (every component of every tracked point observed),
+  of the SA or the LA control points only (each kind's share), and the true
+  positions of every model point (the strain estimator and the model's
+  geometry alone): what is left with the true 3D control positions is the
+  interpolation between the observed planes, a limit of the data, not of the
+  tracking.
 
 Deterministic (seeded phantom, deterministic analysis).
 """
@@ -31,6 +34,7 @@ from bench_es_error import model_table, oracle_tracks, refit
 from phantom_args import analyzed_phantom
 
 from sdm_logic.demo import truth_curves
+from sdm_logic.errors import ObservabilityError
 from sdm_logic.phantom import Phantom
 from sdm_logic.pipeline import AnalysisResult
 from sdm_logic.solver import SparseDeformableModel
@@ -101,14 +105,19 @@ def scores(phantom: Phantom, result: AnalysisResult, positions: np.ndarray, trut
     return f"{err:.4f} ({100 * err / motion:.1f} %) | {d[1]:+.3f} | {d[0]:+.3f}"
 
 
-def true_3d(phantom: Phantom, result: AnalysisResult) -> np.ndarray:
-    """LDM positions (F, n, 3) fitted to the true 3D positions of the used control points."""
-    model = result.model
-    ctrl = model.points[model.control_idx]
-    targets = np.stack([phantom.motion.forward(ctrl, f) for f in range(result.study.n_frames)])
+def true_3d(phantom: Phantom, result: AnalysisResult, kind: str | None = None) -> np.ndarray:
+    """LDM positions (F, n, 3) fitted to the true 3D positions of the used control points
+    (of the planes of ``kind`` "SA" or "LA" only; None: all)."""
+    model, study = result.model, result.study
+    plane = result.tracks.plane[result.used]
+    keep = np.ones(len(plane), bool) if kind is None else np.isin(
+        plane, [n for n, p in enumerate(study.planes) if p.kind == kind])
+    idx = model.control_idx[keep]
+    targets = np.stack([phantom.motion.forward(model.points[idx], f)
+                        for f in range(study.n_frames)])
     valid = np.isfinite(targets).all(axis=2)
     sdm = SparseDeformableModel(model.points, graph=model.graph)
-    fit = sdm.fit(model.control_idx, np.where(valid[..., None], targets, np.nan),
+    fit = sdm.fit(idx, np.where(valid[..., None], targets, np.nan),
                   method="ldm", lam=result.params.lam, valid=valid)
     return fit.positions
 
@@ -116,7 +125,8 @@ def true_3d(phantom: Phantom, result: AnalysisResult) -> np.ndarray:
 def main() -> None:
     phantom, result = analyzed_phantom(__doc__.splitlines()[0],
                                        "n_sa=3 sa_spacing=3.3 sa_base_offset=-0.4")
-    print(f"verdict {result.quality.verdict}: {result.quality.reasons}; notes {result.notes}")
+    q = result.quality
+    print(f"verdict {q.verdict}: {q.reasons}; notes {result.notes}; {q.coverage}")
     plane_table(result)
     geometry(phantom, result)
     pts, es = result.model.points, phantom.es_frame
@@ -134,10 +144,18 @@ def main() -> None:
     print("ES error (mm): median | radial | circ | long | endo | mid | epi")
     print(model_table(phantom, result, result.positions))
     print("| fit | ES median error mm (%) | peak Ecc error | peak Err error |\n|---|---|---|---|")
-    for name, pos in (("analysis", result.positions),
-                      ("oracle: material in-plane positions", refit(result, material)),
-                      ("oracle: true 3D control positions (LDM)", true_3d(phantom, result))):
-        print(f"| {name} | {scores(phantom, result, pos, truth)} |")
+    exact = np.where(np.isfinite(true), true, result.positions)  # undefined off the LV
+    runs = {"analysis": lambda: result.positions,
+            "oracle: material in-plane positions": lambda: refit(result, material),
+            "oracle: true 3D control positions (LDM)": lambda: true_3d(phantom, result),
+            "oracle: true 3D, SA control points only": lambda: true_3d(phantom, result, "SA"),
+            "oracle: true 3D, LA control points only": lambda: true_3d(phantom, result, "LA"),
+            "true positions of every model point": lambda: exact}
+    for name, positions in runs.items():
+        try:
+            print(f"| {name} | {scores(phantom, result, positions(), truth)} |")
+        except ObservabilityError as e:  # e.g. the control points of one SA slice: coplanar
+            print(f"| {name} | not determined: {e} | - | - |")
 
 
 if __name__ == "__main__":
