@@ -8,7 +8,7 @@ from scipy.spatial import cKDTree
 
 from sdm_logic.errors import GeometryError
 from sdm_logic.imageio import PlaneGeometry
-from sdm_logic.model import Contours
+from sdm_logic.model import Contours, build_model
 from sdm_logic.model.cloud import insert_controls
 from sdm_logic.phantom import PhantomParameters, simulate
 from sdm_logic.pipeline import SDMParameters, analyze
@@ -123,3 +123,19 @@ def test_coverage_variant_model_reaches_the_apex(analyzed):
     cap = cap[cap @ motion.long_axis < lo]
     d, _ = cKDTree(model.points).query(cap)
     assert np.mean(d <= model.spacing) >= 0.8
+
+
+def test_one_sa_contour_model_stays_in_the_myocardium():
+    """3 SA slices 3.3 mm apart, only the middle one in the heart, 2 LA planes.
+
+    The surfaces rest on one SA ring and two LA profiles: with a CPD kernel of
+    0.6 epicardial radii 81 % of the model points lay in the true myocardium
+    and 16 % in the blood pool (the basal half's endocardium drawn inward
+    between the LA planes); the default kernel of 1.2 radii keeps it coherent.
+    """
+    params = PhantomParameters(**{**FAST, "n_frames": 2}, n_sa=3, sa_spacing=3.3,
+                               sa_base_offset=-0.4)
+    phantom = simulate(params, seed=0)
+    model = build_model(phantom.study)
+    assert np.mean(phantom.motion.inside_myocardium(model.points)) > 0.9
+    assert np.mean(phantom.motion.inside_cavity(model.points)) < 0.05

@@ -102,7 +102,7 @@ def build_model(
     neighbors: int = 12,
     inset: float = 0.35,
     smooth: float = 0.7,
-    beta: float = 0.6,
+    beta: float = 1.2,
     lam: float = 2.0,
     w: float = 0.01,
     rank: int = 120,
@@ -130,7 +130,7 @@ def build_model(
         Lattice points keep ``inset * spacing`` from the fitted surfaces and the base.
     smooth : float, default 0.7
         Label smoothing before contouring, pixels (study input only).
-    beta : float, default 0.6
+    beta : float, default 1.2
         Non-rigid CPD kernel width, in units of the epicardial radius.
     lam : float, default 2
         Non-rigid CPD smoothness weight (dimensionless).
