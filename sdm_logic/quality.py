@@ -75,11 +75,11 @@ hold at any pixel size, tag spacing or heart size):
     in-plane motion is then an extrapolation from one end of the stack (one
     tracked slice: from a single height), not a measurement.  On the
     phantom's 3-slice stack 3.3 mm apart, whose outer slices lie above the
-    base and below the apex, only the middle slice is tracked, 79 % of the
-    model lies beyond it and the ES error is 15.6 % of the motion, 2.9 % when
+    base and below the apex, only the middle slice is tracked, 77 % of the
+    model lies beyond it and the ES error is 15.5 % of the motion, 2.6 % when
     the same model points are fitted to the true 3D motion of its tracked
-    points (``benchmarks/bench_sparse_stack.py``); the other mouse protocols
-    of ``benchmarks/bench_protocols.py`` leave 10-16 % beyond their slices.
+    points (``benchmarks/bench_sparse_stack.py``); the other protocols of
+    ``benchmarks/bench_protocols.py`` measured leave 1-16 % beyond their slices.
 ``failed_fraction = 0.5``
     The verdict is ``"failed"`` when, over all frames after end-diastole, more
     than half of the observations are lost and not explained, or more than
