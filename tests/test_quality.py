@@ -393,7 +393,7 @@ def test_three_slices_one_in_the_heart_are_not_good():
 
     Only the middle slice cuts the myocardium; the truth agrees that the study
     cannot give the motion: the ES median error exceeds 8 % of the true motion
-    (15.6 % on the full-size benchmark variant) while every frame's figures pass.
+    (15.5 % on the full-size benchmark variant) while every frame's figures pass.
     """
     phantom = simulate(replace(SMALL, n_sa=3, sa_spacing=3.3, sa_base_offset=-0.4), seed=0)
     res = analyze(phantom.study, LDM)
