@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import sys
 import threading
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
@@ -30,6 +29,7 @@ from scipy.spatial import cKDTree
 from .._checks import check_dense_spacing
 from ..errors import CancelledError, GeometryError, InputError, ParameterError, TrackingError
 from ..imageio import CinePlane, CineStudy, PlaneGeometry
+from ..processes import processes_allowed
 from .cavity import complete_to_cavity
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
@@ -655,22 +655,6 @@ def _plane_jobs(study: CineStudy) -> list[tuple[int, CinePlane, np.ndarray]]:
             "in its ED label map; check myocardium_label"
         )
     return jobs
-
-
-def processes_allowed() -> bool:
-    """Whether :func:`track_study` tracks planes in forked worker processes by default.
-
-    Only on Linux, whose processes fork safely (macOS system libraries do
-    not survive a fork; Windows cannot fork); not inside 3D Slicer (a fork
-    of the application would copy its Qt event loop and VTK state); not in a
-    worker process (the demo's, a batch worker), whose siblings already keep
-    the cores busy.
-    """
-    return (
-        sys.platform.startswith("linux")
-        and "slicer" not in sys.modules
-        and multiprocessing.parent_process() is None
-    )
 
 
 def _track_job(job, lattice: TagLattice, options: TrackingOptions, dense_spacing, progress):
