@@ -31,25 +31,62 @@ STAGES = ("tracking", "model", "factorization", "motion", "strain")
 CLI = "import sys; from sdm_logic.cli import main; sys.exit(main())"
 
 
-def _sdm(checkout: Path, *args: str, timed: bool = False) -> tuple[float, float, str]:
-    """Run ``sdm ARGS`` with ``checkout``'s package: (wall s, peak memory GB or NaN, stderr)."""
+def _sdm(checkout: Path, *args: str, timed: bool = False) -> tuple[float, float, dict]:
+    """Run ``sdm ARGS`` with ``checkout``'s package: wall s, the largest process's peak
+    memory GB (NaN if not ``timed``), the process tree's peaks (:func:`_tree_peak`)."""
     cmd = [sys.executable, "-c", CLI, *args]
     if timed and Path("/usr/bin/time").exists():
         cmd = ["/usr/bin/time", "-v", *cmd]
     env = {**os.environ, "PYTHONPATH": str(checkout)}
     t0 = time.perf_counter()
-    done = subprocess.run(cmd, cwd=checkout, env=env, capture_output=True, text=True, check=True)
-    wall = time.perf_counter() - t0
-    rss = [line.split(":")[1] for line in done.stderr.splitlines()
+    with tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(cmd, cwd=checkout, env=env, stdout=subprocess.DEVNULL,
+                                stderr=err, text=True)
+        tree = _tree_peak(proc) if timed else {}
+        if proc.wait():
+            err.seek(0)
+            raise subprocess.CalledProcessError(proc.returncode, cmd, stderr=err.read())
+        wall = time.perf_counter() - t0
+        err.seek(0)
+        stderr = err.read()
+    rss = [line.split(":")[1] for line in stderr.splitlines()
            if "Maximum resident set size" in line]
-    return wall, float(rss[0]) / 2**20 if rss else float("nan"), done.stderr
+    return wall, float(rss[0]) / 2**20 if rss else float("nan"), tree
+
+
+def _tree_peak(proc: subprocess.Popen, every: float = 0.2) -> dict[str, float]:
+    """Sample the process tree of ``proc`` until it ends: the peaks of its summed RSS (an
+    upper bound: pages a forked child shares with its parent count twice) and its summed
+    PSS (shared pages split among their processes), GB; NaN without psutil."""
+    try:
+        import psutil
+    except ImportError:
+        return {"tree_rss_GB": float("nan"), "tree_pss_GB": float("nan")}
+    peak = {"tree_rss_GB": 0.0, "tree_pss_GB": 0.0}
+    root = psutil.Process(proc.pid)
+    while proc.poll() is None:
+        rss = pss = 0
+        try:
+            members = [root, *root.children(recursive=True)]
+        except psutil.Error:
+            break
+        for member in members:
+            try:
+                info = member.memory_full_info()
+            except psutil.Error:
+                continue
+            rss, pss = rss + info.rss, pss + getattr(info, "pss", info.rss)
+        peak["tree_rss_GB"] = max(peak["tree_rss_GB"], rss / 2**30)
+        peak["tree_pss_GB"] = max(peak["tree_pss_GB"], pss / 2**30)
+        time.sleep(every)
+    return peak
 
 
 def _run(checkout: Path, phantom: Path, out: Path) -> dict[str, float]:
     """One timed ``sdm run`` of the phantom into ``out``: stage seconds, wall, other, GB."""
     la = [str(phantom / f"la{k}.nii.gz") for k in (1, 2, 3)]
     la_labels = [str(phantom / f"la{k}_labels.nii.gz") for k in (1, 2, 3)]
-    wall, gb, _ = _sdm(
+    wall, gb, tree = _sdm(
         checkout, "run", "--sa", str(phantom / "sa.nii.gz"),
         "--labels", str(phantom / "sa_labels.nii.gz"), "--la", *la, "--la-labels", *la_labels,
         "--out", str(out), "--force", timed=True,
@@ -58,11 +95,12 @@ def _run(checkout: Path, phantom: Path, out: Path) -> dict[str, float]:
     row = {s: float(timing.get(s, 0.0)) for s in STAGES}
     row["other"] = wall - sum(row.values())
     row["wall"], row["peak_GB"] = wall, gb
+    row.update(tree)
     return row
 
 
 def _print(label: str, rows: list[dict[str, float]]) -> dict[str, float]:
-    keys = [*STAGES, "other", "wall", "peak_GB"]
+    keys = [*STAGES, "other", "wall", "peak_GB", "tree_rss_GB", "tree_pss_GB"]
     print(f"\n{label}: " + " ".join(f"{k:>13s}" for k in keys))
     for k, row in enumerate(rows):
         print(f"  run {k + 1:<2d}" + " " * (len(label) - 6) + " ".join(

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["forked", "processes_allowed"]
+__all__ = ["forked", "forked_if_allowed", "processes_allowed"]
 
 
 def processes_allowed() -> bool:
@@ -74,3 +74,11 @@ def forked(fn: Callable[..., Any], *args: Any) -> Iterator[Callable[[], Any]]:
             process.terminate()
         process.join()
         receive.close()
+
+
+def forked_if_allowed(fn: Callable[..., Any], *args: Any) -> contextlib.AbstractContextManager:
+    """:func:`forked` where :func:`processes_allowed`, else the same interface run here:
+    ``fn(*args)`` is then called when its result is asked for."""
+    if processes_allowed():
+        return forked(fn, *args)
+    return contextlib.nullcontext(lambda: fn(*args))
