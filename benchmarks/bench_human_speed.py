@@ -11,7 +11,11 @@ medians.  ``--other`` names a second checkout (e.g. the commit before a
 change): its runs interleave with this one's (this, other, this, ...), so that
 a shared machine's load hits both alike, and the ratios of the medians
 (this / other) are printed per stage.  Each checkout's ``sdm_logic`` is
-imported from its own folder.
+imported from its own folder.  ``cpu_s`` is the CPU time (user + system) of a run
+with its worker processes and ``peak_GB`` the largest single process's peak memory
+(both from ``time -v``); ``tree_rss_GB`` and ``tree_pss_GB`` are the peaks of the
+summed memory of the whole process tree (worker processes included), sampled every
+0.2 s with psutil.
 """
 
 from __future__ import annotations
@@ -49,9 +53,11 @@ def _sdm(checkout: Path, *args: str, timed: bool = False) -> tuple[float, float,
         wall = time.perf_counter() - t0
         err.seek(0)
         stderr = err.read()
-    rss = [line.split(":")[1] for line in stderr.splitlines()
-           if "Maximum resident set size" in line]
-    return wall, float(rss[0]) / 2**20 if rss else float("nan"), tree
+    fields = dict(line.strip().rsplit(": ", 1) for line in stderr.splitlines()
+                  if line.startswith("\t") and ": " in line)
+    tree["cpu_s"] = sum(float(fields.get(f"{k} time (seconds)", "nan")) for k in ("User", "System"))
+    rss = fields.get("Maximum resident set size (kbytes)")
+    return wall, float(rss) / 2**20 if rss else float("nan"), tree
 
 
 def _tree_peak(proc: subprocess.Popen, every: float = 0.2) -> dict[str, float]:
@@ -100,7 +106,7 @@ def _run(checkout: Path, phantom: Path, out: Path) -> dict[str, float]:
 
 
 def _print(label: str, rows: list[dict[str, float]]) -> dict[str, float]:
-    keys = [*STAGES, "other", "wall", "peak_GB", "tree_rss_GB", "tree_pss_GB"]
+    keys = [*STAGES, "other", "wall", "cpu_s", "peak_GB", "tree_rss_GB", "tree_pss_GB"]
     print(f"\n{label}: " + " ".join(f"{k:>13s}" for k in keys))
     for k, row in enumerate(rows):
         print(f"  run {k + 1:<2d}" + " " * (len(label) - 6) + " ".join(
@@ -134,7 +140,7 @@ def main() -> None:
     medians = {name: _print(name, r) for name, r in rows.items()}
     if "other" in medians:
         print("\nratio this / other of the medians:")
-        for key in (*STAGES, "other", "wall"):
+        for key in (*STAGES, "other", "wall", "cpu_s"):
             print(f"  {key:13s} {medians['this'][key] / max(medians['other'][key], 1e-9):.2f}")
 
 
