@@ -1,9 +1,9 @@
 """Forked worker processes of one analysis: when they may be used, and one forked call.
 
-The tracker's small-array NumPy holds the interpreter lock, so threads of one
-process overlap little; forked processes each have their own.  A forked child
-starts as a copy of this process (no pickling of its inputs, e.g. a factorized
-system); only its answer is sent back.
+The tracker's small-array NumPy and matplotlib hold the interpreter lock, so
+threads of one process overlap little; forked processes each have their own.  A
+forked child starts as a copy of this process (its inputs are not pickled); only
+its answer is sent back.
 """
 
 from __future__ import annotations

@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
-import sys
-import time
-
 import numpy as np
 import pytest
 
@@ -499,55 +495,3 @@ def test_start_must_be_a_fit_of_the_same_frames(rng, problem):
         sdm.fit(idx, np.stack([targets, targets]), system=system, start=single)
     with pytest.raises(ParameterError, match="start must be a Fit"):
         sdm.fit(idx, targets, system=system, start=np.zeros((120, 3)))
-
-
-# --------------------------------------------------------------------------- processes
-
-
-def _missing_outlier_problem(rng: np.random.Generator):
-    """The outlier problem over 7 frames with a tenth of the observations missing."""
-    pts, idx, targets, sdm = _outlier_problem(rng, frames=7)
-    valid = rng.uniform(size=(7, len(idx))) > 0.1
-    return pts, idx, targets, sdm, valid, sdm.system(idx, basis=random_bases(rng, 40, 2),
-                                                     dense=True)
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks on Linux only")
-@pytest.mark.parametrize("group", [False, True], ids=["elementwise", "group"])
-def test_l1l2_frames_shared_with_a_forked_process_give_the_same_fit(rng, monkeypatch, group):
-    """Every other frame solved in a forked process: the same positions to the last bit."""
-    from sdm_logic.solver import core
-
-    _, idx, targets, sdm, valid, system = _missing_outlier_problem(rng)
-    fits = {}
-    for split in (False, True):
-        monkeypatch.setattr(core, "SPLIT_WORK", 0.0 if split else np.inf)
-        fits[split] = sdm.fit(idx, targets, method="l1l2", valid=valid, group=group,
-                              system=system)
-    assert multiprocessing.active_children() == []
-    np.testing.assert_array_equal(fits[True].positions, fits[False].positions)
-    np.testing.assert_allclose(fits[True].energy, fits[False].energy, rtol=1e-12)
-    assert fits[True].converged and fits[False].converged
-
-
-def test_a_column_is_predicted_alike_alone_and_among_others(rng):
-    """The products of the dense observation operator do not depend on the other columns."""
-    _, _, _, _, _, system = _missing_outlier_problem(rng)
-    S = rng.normal(size=(system.q, 5))
-    together = system.predict(S)
-    for k in range(5):
-        np.testing.assert_array_equal(system.predict(S[:, [k]]), together[:, [k]])
-
-
-@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="no fork")
-def test_an_error_in_a_forked_call_is_raised_and_leaves_no_process():
-    from sdm_logic.processes import forked
-
-    def fail():
-        raise ParameterError("x: test failure")
-
-    with pytest.raises(ParameterError, match="test failure"), forked(fail) as result:
-        result()
-    with pytest.raises(KeyError), forked(time.sleep, 30):  # the caller's error ends the child
-        raise KeyError("here")
-    assert multiprocessing.active_children() == []

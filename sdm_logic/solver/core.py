@@ -11,8 +11,7 @@ import numpy as np
 from .._checks import check_choice, check_nonnegative, check_points, check_positive
 from ..errors import InputError, ObservabilityError, ParameterError
 from ..graph import NeighborGraph, build_graph
-from ..processes import processes_allowed
-from .iterations import Solution, in_two_processes, solve_l1, solve_l1l2, solve_ldm
+from .iterations import Solution, solve_l1, solve_l1l2, solve_ldm
 from .multifrontal import limited_blas
 from .system import NormalSystem, build_K, normalize
 
@@ -20,13 +19,6 @@ __all__ = ["Method", "Fit", "SparseDeformableModel", "METHODS"]
 
 Method = Literal["ldm", "l1", "l1l2"]
 METHODS: tuple[str, ...] = ("ldm", "l1", "l1l2")
-
-SPLIT_WORK = 1e8
-"""Fewest multiply-adds per iteration (``q^2 r`` with the dense observation operator) at
-which SDM-L1+L2 shares its frames with a forked process
-(:func:`~sdm_logic.solver.iterations.in_two_processes`), where
-:func:`~sdm_logic.processes.processes_allowed`: below it the fork costs more than it saves.
-The result is the same either way."""
 
 DEFAULT_RIDGE = 1e-11
 """Default ridge toward identity transforms, relative to the mean diagonal of the
@@ -256,9 +248,8 @@ class SparseDeformableModel:
                 missing = np.broadcast_to(weight == 0, Y.shape)
                 sol = solve_ldm(system, Y, missing, tol=tol, max_iter=iters, start=x0)
             elif method == "l1l2":
-                solve = _l1l2_solver(system, Y.shape[1])
-                sol = solve(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters,
-                            start=x0)
+                sol = solve_l1l2(system, Y, 0.5 * g * weight, groups, tol=tol, max_iter=iters,
+                                 start=x0)
             else:
                 sol = solve_l1(system, Y, weight * (lam / system.lam), groups, tol=tol,
                                max_iter=iters, start=x0)
@@ -366,14 +357,6 @@ class SparseDeformableModel:
         if np.any(~used.any(axis=1)):
             raise InputError("basis: every control point needs at least one observed direction")
         return B
-
-
-def _l1l2_solver(system: NormalSystem, n_frames: int) -> Callable[..., Solution]:
-    """:func:`solve_l1l2`, or the same shared with a forked process where that pays."""
-    big = system.Hq is not None and system.q**2 * n_frames >= SPLIT_WORK
-    if big and n_frames >= 2 and processes_allowed():
-        return lambda *args, **kwargs: in_two_processes(solve_l1l2, *args, **kwargs)
-    return solve_l1l2
 
 
 def _dense_pays(method: str, n_rhs: int, m: int) -> bool | None:

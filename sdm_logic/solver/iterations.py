@@ -13,15 +13,13 @@ Cardiac Motion Analysis. IPMI 2013: Eq. 3 (LDM), Eq. 4 (L1), Eq. 5-8 (L1+L2).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..processes import forked
 from .system import NormalSystem
 
-__all__ = ["Solution", "solve_ldm", "solve_l1l2", "solve_l1", "shrink", "in_two_processes"]
+__all__ = ["Solution", "solve_ldm", "solve_l1l2", "solve_l1", "shrink"]
 
 
 @dataclass
@@ -210,45 +208,6 @@ def _extrapolate(active, c, keep, t, plain, points, fits) -> None:
         x_c = x[:, cols]
         w[:, cols] = x_c + a * (z[:, on] - x_c) + b * (x_c - x_prev[:, cols])
     t[cols], plain[cols] = t_next, ~kept
-
-
-def in_two_processes(
-    solve: Callable[..., Solution],
-    system: NormalSystem,
-    Y: np.ndarray,
-    tau: np.ndarray,
-    groups: np.ndarray | None,
-    *,
-    start: np.ndarray | None = None,
-    **kwargs,
-) -> Solution:
-    """``solve(system, Y, tau, groups, start=start, **kwargs)``, every other column in a
-    forked process (:func:`~sdm_logic.processes.forked`) while this one solves the rest.
-
-    For estimators whose columns (frames) are independent problems
-    (:func:`solve_l1l2`, :func:`solve_ldm`; ``tau`` is their per-entry argument,
-    broadcastable to ``Y``): each column's iterates are those of the single call, since
-    :meth:`NormalSystem.predict` rounds a column alike in any set of columns.  The child
-    starts as a copy of this process, so the factorized ``system`` is not sent; only its
-    half of the answer (``S``, ``P``, ``e``: q x r / 2 each) comes back.  The energies are
-    the sums of the halves' (a half that stopped keeps its last energy), ``converged``
-    that of both.
-    """
-    tau = np.broadcast_to(tau, Y.shape)
-    halves = (np.arange(0, Y.shape[1], 2), np.arange(1, Y.shape[1], 2))
-
-    def half(cols: np.ndarray) -> Solution:
-        return solve(system, Y[:, cols], tau[:, cols], groups,
-                     start=None if start is None else start[:, cols], **kwargs)
-
-    with forked(half, halves[1]) as theirs:
-        parts = (half(halves[0]), theirs())
-    S, P, e = (np.empty_like(Y) for _ in range(3))
-    for cols, part in zip(halves, parts, strict=True):
-        S[:, cols], P[:, cols], e[:, cols] = part.S, part.P, part.e
-    n = max(len(part.energy) for part in parts)
-    energy = sum(np.pad(part.energy, (0, n - len(part.energy)), mode="edge") for part in parts)
-    return Solution(S, P, e, energy, all(part.converged for part in parts))
 
 
 BALANCE_AT = 20

@@ -333,15 +333,8 @@ class NormalSystem:
         return u, Hu
 
     def predict(self, S: np.ndarray) -> np.ndarray:
-        """Model observations, (q, r), for observed displacement vectors ``S`` (q, r).
-
-        A column is rounded alike whatever the other columns (a single one is
-        multiplied as one of two: BLAS's matrix-vector product rounds otherwise),
-        so the columns of the estimators stay independent problems.
-        """
+        """Model observations, (q, r), for observed displacement vectors ``S`` (q, r)."""
         if self.Hq is not None:
-            if S.shape[1] == 1:
-                return (self.Hq @ np.repeat(S, 2, axis=1))[:, :1]
             return self.Hq @ S
         _, Hu = self._full_targets(S)
         if self._axis_aligned:
