@@ -1,9 +1,8 @@
-"""Forked worker processes of one analysis: when they may be used, and one forked call.
+"""Forked worker processes: when they may be used, and one forked call.
 
-The tracker's small-array NumPy and matplotlib hold the interpreter lock, so
-threads of one process overlap little; forked processes each have their own.  A
-forked child starts as a copy of this process (its inputs are not pickled); only
-its answer is sent back.
+matplotlib and VTK hold the interpreter lock, so threads of one process overlap
+little; forked processes each have their own.  A forked child starts as a copy of
+this process (its inputs are not pickled); only its answer is sent back.
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ __all__ = ["forked", "forked_if_allowed", "processes_allowed"]
 
 
 def processes_allowed() -> bool:
-    """Whether the analysis forks worker processes by default.
+    """Whether SDM forks worker processes (:func:`forked_if_allowed`).
 
     Only on Linux, whose processes fork safely (macOS system libraries do not
     survive a fork; Windows cannot fork); not inside 3D Slicer (a fork of the

@@ -47,3 +47,20 @@ def test_without_processes_the_call_runs_here_when_asked_for(monkeypatch):
         assert calls == []
         assert result() == 7
     assert calls == [os.getpid()]
+
+
+def test_processes_are_not_used_inside_slicer_or_a_worker(monkeypatch):
+    import sys
+
+    from sdm_logic.processes import processes_allowed
+
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert processes_allowed()
+    monkeypatch.setitem(sys.modules, "slicer", object())
+    assert not processes_allowed()
+    monkeypatch.delitem(sys.modules, "slicer")
+    monkeypatch.setattr(multiprocessing, "parent_process", lambda: object())
+    assert not processes_allowed()
+    monkeypatch.undo()
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert not processes_allowed()

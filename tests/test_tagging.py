@@ -7,8 +7,6 @@ and two LA planes, mouse resolution, SNR and fading unchanged) for acceptance.
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 import pytest
 from scipy import ndimage
@@ -24,7 +22,6 @@ from sdm_logic.tagging import (
     estimate_tag_wavevectors,
     gabor_bank,
     phase_maps,
-    processes_allowed,
     track_plane,
     track_study,
     wrap,
@@ -512,74 +509,6 @@ def test_track_study_concatenates_planes(phantom, phantom_tracks):
         np.testing.assert_allclose(
             plane.geometry.distance(phantom_tracks.positions[:, sel]), 0, atol=1e-9
         )
-
-
-needs_fork = pytest.mark.skipif(not sys.platform.startswith("linux"),
-                                reason="planes are tracked in processes on Linux only")
-
-
-@needs_fork
-def test_track_study_in_processes_equals_threads(phantom, phantom_tracks):
-    """The default (forked processes here) and the thread pool give the same tracks."""
-    assert processes_allowed()
-    threads = track_study(phantom.study, processes=False)
-    for field in ("positions", "valid", "basis", "confidence", "plane", "kind", "pixels",
-                  "residual"):
-        np.testing.assert_array_equal(getattr(phantom_tracks, field), getattr(threads, field))
-
-
-def test_processes_are_not_used_inside_slicer_or_a_worker(monkeypatch):
-    import multiprocessing
-
-    monkeypatch.setattr(sys, "platform", "linux")
-    assert processes_allowed()
-    monkeypatch.setitem(sys.modules, "slicer", object())
-    assert not processes_allowed()
-    monkeypatch.delitem(sys.modules, "slicer")
-    monkeypatch.setattr(multiprocessing, "parent_process", lambda: object())
-    assert not processes_allowed()
-    monkeypatch.undo()
-    monkeypatch.setattr(sys, "platform", "darwin")
-    assert not processes_allowed()
-
-
-def _no_children_left() -> bool:
-    import multiprocessing
-
-    return not multiprocessing.active_children()
-
-
-@needs_fork
-def test_cancel_stops_every_tracking_process(phantom):
-    from sdm_logic.errors import CancelledError
-
-    seen = []
-
-    def progress(fraction, message):
-        seen.append(message)
-        return len(seen) < 3  # cancel at the third frame reported
-
-    with pytest.raises(CancelledError, match="cancelled"):
-        track_study(phantom.study, processes=True, progress=progress)
-    assert len(seen) == 3 and _no_children_left()
-
-
-@needs_fork
-def test_an_error_in_one_tracking_process_is_raised_not_a_cancel(phantom, monkeypatch):
-    """A plane's error stops the others (their CancelledError) and is the one raised."""
-    import sdm_logic.tagging.tracking as tracking
-
-    real = tracking.track_plane
-
-    def failing(*args, name="", **kwargs):
-        if name == phantom.study.planes[-1].name:
-            raise TrackingError(f"{name}: test failure")
-        return real(*args, name=name, **kwargs)
-
-    monkeypatch.setattr(tracking, "track_plane", failing)  # the forked workers inherit it
-    with pytest.raises(TrackingError, match="test failure"):
-        track_study(phantom.study, processes=True)
-    assert _no_children_left()
 
 
 def test_phantom_dense_tracks(phantom):

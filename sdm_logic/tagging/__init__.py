@@ -9,14 +9,13 @@ from .harp import PhaseField, find_phase_points, newton_search
 from .lattice import TagLattice, detect_lattice
 from .options import TrackingOptions
 from .phase import PhaseMap, estimate_tag_wavevectors, gabor_bank, phase_maps, wrap
-from .tracking import processes_allowed, track_plane, track_study
+from .tracking import track_plane, track_study
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
 __all__ = [
     "ControlTracks",
     "track_plane",
     "track_study",
-    "processes_allowed",
     "INTERSECTION",
     "TAG_LINE",
     "DENSE",

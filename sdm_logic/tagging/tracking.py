@@ -16,10 +16,9 @@ local tag-model fits that keep the wall thickening (:mod:`.refine`).
 from __future__ import annotations
 
 import math
-import multiprocessing
 import threading
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures import ThreadPoolExecutor
 from typing import Literal
 
 import numpy as np
@@ -29,7 +28,6 @@ from scipy.spatial import cKDTree
 from .._checks import check_dense_spacing
 from ..errors import CancelledError, GeometryError, InputError, ParameterError, TrackingError
 from ..imageio import CinePlane, CineStudy, PlaneGeometry
-from ..processes import processes_allowed
 from .cavity import complete_to_cavity
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
@@ -39,7 +37,7 @@ from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
 from .tracks import DENSE, INTERSECTION, TAG_LINE, ControlTracks
 
-__all__ = ["ControlTracks", "processes_allowed", "track_plane", "track_study"]
+__all__ = ["ControlTracks", "track_plane", "track_study"]
 
 _CONVERGED = 0.35  # rad: largest phase residual of a found point
 _NEIGHBORS = 12
@@ -657,79 +655,6 @@ def _plane_jobs(study: CineStudy) -> list[tuple[int, CinePlane, np.ndarray]]:
     return jobs
 
 
-def _track_job(job, lattice: TagLattice, options: TrackingOptions, dense_spacing, progress):
-    """One plane of :func:`track_study`: its tracks, or None for a small plane without tags."""
-    n, p, mask = job
-    try:
-        return track_plane(p.images, mask, p.geometry, options=options, lattice=lattice,
-                           dense_spacing=dense_spacing, plane_index=n, name=p.name,
-                           progress=progress)
-    except TrackingError:
-        seen = mask if not options.masked else _certainty(
-            np.argwhere(mask)[:, ::-1].astype(float), mask.shape, _REACH,
-            options.mask_erosion) > 0
-        if small_plane(seen, float(lattice.spacing_px().mean())):
-            return None  # an apical cap or a grazing sliver: too little to show tags
-        raise
-
-
-_WORKER: dict = {}
-"""In a tracking worker process: ``reports`` (queue to the parent) and ``cancelled``."""
-
-
-def _start_worker(reports, cancelled) -> None:
-    _WORKER.update(reports=reports, cancelled=cancelled)
-
-
-def _track_in_worker(job, lattice, options, dense_spacing):
-    reports, cancelled, name = _WORKER["reports"], _WORKER["cancelled"], job[1].name
-
-    def frame_done(t: int, n_frames: int):
-        if cancelled.is_set():
-            return False
-        reports.put((name, t, n_frames))
-        return None
-
-    return _track_job(job, lattice, options, dense_spacing, frame_done)
-
-
-def _track_in_processes(context, jobs, args, workers, cancelled, report) -> list:
-    """The tracks of ``jobs`` (``((n, plane, mask), lattice)``) from ``workers`` forked
-    processes, in job order; their frame reports are relayed to ``report(name)(t, n_frames)``
-    here.  An error stops the other planes at their next frame and is raised (a
-    :class:`CancelledError` only if there is no other) once every process has stopped."""
-    reports = context.SimpleQueue()  # a put is written at once: read in full after the job
-
-    def relay() -> None:
-        while not reports.empty():
-            name, t, n_frames = reports.get()
-            report(name)(t, n_frames)
-
-    # the largest planes first, so that the processes finish about together
-    order = sorted(range(len(jobs)), key=lambda k: -int(jobs[k][0][2].sum())
-                   * jobs[k][0][1].images.shape[0])
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=context,
-                               initializer=_start_worker, initargs=(reports, cancelled))
-    futures = {}
-    try:
-        futures = {k: pool.submit(_track_in_worker, *jobs[k], *args) for k in order}
-        pending = set(futures.values())
-        while pending:
-            finished, pending = wait(pending, timeout=0.05, return_when=FIRST_COMPLETED)
-            relay()
-            if any(f.exception() is not None for f in finished):
-                cancelled.set()
-    finally:
-        if any(not f.done() for f in futures.values()):
-            cancelled.set()  # the caller's error (e.g. from its progress): stop the workers
-        pool.shutdown(wait=True, cancel_futures=True)
-    relay()
-    errors = [e for e in (futures[k].exception() for k in range(len(jobs))) if e is not None]
-    if errors:
-        raise next((e for e in errors if not isinstance(e, CancelledError)), errors[0])
-    return [futures[k].result() for k in range(len(jobs))]
-
-
 def track_study(
     study: CineStudy,
     *,
@@ -738,7 +663,6 @@ def track_study(
     lattices: dict[str, TagLattice] | None = None,
     dense_spacing: float | Literal["auto"] | None = None,
     workers: int = 2,
-    processes: bool | None = None,
     progress: Callable[[float, str], object] | None = None,
 ) -> ControlTracks:
     """Track the control points of every labeled plane of a study.
@@ -761,15 +685,7 @@ def track_study(
         Grid step of the dense pixel tracks, mm (:func:`track_plane`); None: tag
         points only.
     workers : int
-        Planes tracked in parallel (worker processes or threads).
-    processes : bool, optional
-        Track the planes in ``workers`` worker processes (forked: each has its
-        own interpreter lock, so two planes run at once on two cores) instead
-        of threads of this process, which hold the lock in the small-array
-        NumPy of the tracker and overlap little.  None:
-        :func:`processes_allowed` decides (Linux, not inside 3D Slicer, not
-        in a worker process).  The tracks are the same either way; the
-        progress is reported, and a cancel answered, from this process.
+        Planes tracked in parallel threads.
     progress : callable, optional
         ``progress(fraction, message)`` after every tracked frame of every
         plane; returning False cancels (:class:`~sdm_logic.errors.CancelledError`).
@@ -787,14 +703,9 @@ def track_study(
     jobs = _plane_jobs(study)
     if lattices is None:
         lattices = study_lattices(study, tags)
-    jobs = [(job, lattices[job[1].name]) for job in jobs if job[1].name in lattices]
-    if processes and "fork" not in multiprocessing.get_all_start_methods():
-        raise ParameterError("processes=True needs forked processes, which this platform "
-                             "lacks; use processes=None or False (threads)")
-    processes = processes if processes is not None else processes_allowed()
-    context = multiprocessing.get_context("fork") if processes and workers > 1 else None
-    done, total, lock = [0], sum(p.images.shape[0] - 1 for (_, p, _), _ in jobs), threading.Lock()
-    cancelled = threading.Event() if context is None else context.Event()
+    jobs = [job for job in jobs if job[1].name in lattices]
+    done, total, lock = [0], sum(p.images.shape[0] - 1 for _, p, _ in jobs), threading.Lock()
+    cancelled = threading.Event()
 
     def report(name):
         def frame_done(t, n_frames):
@@ -810,14 +721,23 @@ def track_study(
             return answer
         return frame_done
 
-    args = (options, dense_spacing)
-    if context is not None:
-        tracks = _track_in_processes(context, jobs, args, workers, cancelled, report)
-    else:
-        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-            tracks = list(pool.map(
-                lambda item: _track_job(*item, *args, report(item[0][1].name)), jobs))
-    tracks = [t for t in tracks if t is not None]
+    def run(job):
+        n, p, mask = job
+        lattice = lattices[p.name]
+        try:
+            return track_plane(p.images, mask, p.geometry, options=options, lattice=lattice,
+                               dense_spacing=dense_spacing, plane_index=n, name=p.name,
+                               progress=report(p.name))
+        except TrackingError:
+            seen = mask if not options.masked else _certainty(
+                np.argwhere(mask)[:, ::-1].astype(float), mask.shape, _REACH,
+                options.mask_erosion) > 0
+            if small_plane(seen, float(lattice.spacing_px().mean())):
+                return None  # an apical cap or a grazing sliver: too little to show tags
+            raise
+
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        tracks = [t for t in pool.map(run, jobs) if t is not None]
     if not tracks:
         raise TrackingError(f"study {study.name}: no plane has tag points in its myocardium")
     return ControlTracks.concatenate(tracks)
