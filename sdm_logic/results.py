@@ -27,7 +27,6 @@ import pyvista as pv
 from .folders import atomic_output_dir
 from .loaded import LoadedResult
 from .pipeline import AnalysisResult
-from .processes import forked_if_allowed
 from .report import (
     end_systolic_frame,
     peak_summary,
@@ -161,31 +160,13 @@ def write_result_into(
         Added to ``summary.json``.
     """
     out = Path(folder)
-    # the plots (matplotlib) in a forked process while the series and the render are written
-    with forked_if_allowed(_plot, out, result, compare, truth) as plotted:
-        grids = frame_grids(result)
-        endo, epi = surfaces(result)
-        for sub, datasets in (("mesh", grids), ("endo", endo), ("epi", epi)):
-            (out / sub).mkdir()
-            name = "frame" if sub == "mesh" else sub
-            write_series(out / sub, datasets, result.frame_times, name=name)
-        write_curves_csv(out / "strain_curves.csv", result.curves)
-        es = end_systolic_frame(result.curves)
-        # both surfaces: the cut-open view shows the endocardium inside the epicardium (Fig. 4)
-        render_strain(out / "render_es.png", endo[es].merge(epi[es]),
-                      long_axis=result.model.long_axis)
-        plotted()
-    write_summary(out / "summary.json", {**summary_of(result), **(extra_summary or {})})
-    return out
-
-
-def _plot(
-    out: Path,
-    result: AnalysisResult,
-    compare: Mapping[str, StrainCurves] | None,
-    truth: StrainCurves | None,
-) -> None:
-    """``strain_curves.png`` and ``bullseye.png`` of :func:`write_result_into`."""
+    grids = frame_grids(result)
+    endo, epi = surfaces(result)
+    for sub, datasets in (("mesh", grids), ("endo", endo), ("epi", epi)):
+        (out / sub).mkdir()
+        name = "frame" if sub == "mesh" else sub
+        write_series(out / sub, datasets, result.frame_times, name=name)
+    write_curves_csv(out / "strain_curves.csv", result.curves)
     methods = dict(compare or {})
     methods.setdefault(result.params.method, result.curves)
     quality = result.quality
@@ -195,6 +176,11 @@ def _plot(
         questionable=quality.questionable_frames,
     )
     plot_bullseye(out / "bullseye.png", result.curves)
+    es = end_systolic_frame(result.curves)
+    # both surfaces: the cut-open view shows the endocardium inside the epicardium (Fig. 4)
+    render_strain(out / "render_es.png", endo[es].merge(epi[es]), long_axis=result.model.long_axis)
+    write_summary(out / "summary.json", {**summary_of(result), **(extra_summary or {})})
+    return out
 
 
 def write_result(
