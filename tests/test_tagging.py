@@ -599,26 +599,32 @@ def test_human_stripe_plane_stays_on_the_material_through_the_handoff():
     assert kept.mean(axis=1).min() < 0.85  # the hand-off happened: the faded stripes lose points
 
 
-def test_apical_human_spamm_slice_keeps_its_tracks_after_end_systole():
-    """The human preset's apical SA7 alone (magnitude SPAMM, T1 ~1 s, 1.3 mm pixels, wall about
-    one signed-family period across): measured over the one-pixel eroded certainty of its
-    tracked pixels, whose boundary grows ragged in the transition, the signed family never
-    passed the hand-off test and the fading tag family's tracks ran away (0.25 of them valid
-    after ES, 3.4 px off).  Its filters see the tracked myocardium uneroded."""
+def _human_slice(**changes):
+    """One SA slice of the human preset tracked with the dense grid: the tracks and their
+    in-plane error (F, N) against where the phantom shows them, pixels (NaN out of the slab)."""
     phantom_mod = pytest.importorskip("sdm_logic.phantom")
-    params = phantom_mod.PhantomParameters.preset("human", n_sa=1, sa_base_offset=62.0,
-                                                  la_angles_deg=())
+    params = phantom_mod.PhantomParameters.preset("human", n_sa=1, la_angles_deg=(), **changes)
     ph = phantom_mod.simulate(params, seed=0)
     plane = ph.study.planes[0]
     tracks = track_plane(plane.images, plane.labels == ph.study.myocardium_label,
                          plane.geometry, dense_spacing="auto")
     truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
                       for f in range(tracks.n_frames)])
-    err = np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))[ph.es_frame + 1:]
-    seen = np.isfinite(err)
-    valid = tracks.valid[ph.es_frame + 1:] & seen
+    return ph, tracks, np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))
+
+
+def test_apical_human_spamm_slice_keeps_its_tracks_after_end_systole():
+    """The human preset's apical SA7 alone (magnitude SPAMM, T1 ~1 s, 1.3 mm pixels, wall about
+    one signed-family period across): measured over the one-pixel eroded certainty of its
+    tracked pixels, whose boundary grows ragged in the transition, the signed family never
+    passed the hand-off test and the fading tag family's tracks ran away (0.25 of them valid
+    after ES, 3.4 px off).  Its filters see the tracked myocardium uneroded."""
+    ph, tracks, err = _human_slice(sa_base_offset=62.0)
+    after = slice(ph.es_frame + 1, None)
+    seen = np.isfinite(err[after])
+    valid = tracks.valid[after] & seen
     assert valid.sum() / seen.sum() > 0.75
-    assert np.median(err[valid]) < 1.0
+    assert np.median(err[after][valid]) < 1.0
 
 
 def test_basal_human_slice_finds_its_tracks_again_when_its_material_returns():
@@ -628,15 +634,7 @@ def test_basal_human_slice_finds_its_tracks_again_when_its_material_returns():
     came back 9-10 px off (0.19 of them valid in the last third of the cycle).  The points
     hold their positions while the plane shows no tags and the hand-off is tried when the
     tags return."""
-    phantom_mod = pytest.importorskip("sdm_logic.phantom")
-    params = phantom_mod.PhantomParameters.preset("human", n_sa=1, la_angles_deg=())
-    ph = phantom_mod.simulate(params, seed=0)
-    plane = ph.study.planes[0]
-    tracks = track_plane(plane.images, plane.labels == ph.study.myocardium_label,
-                         plane.geometry, dense_spacing="auto")
-    truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
-                      for f in range(tracks.n_frames)])
-    err = np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))
+    _, tracks, err = _human_slice()
     seen = np.isfinite(err)
     assert seen[tracks.n_frames // 3].mean() == 0  # the material left the slab
     late = slice(2 * tracks.n_frames // 3, None)
