@@ -388,6 +388,10 @@ class DenseRefiner:
         self.nbr[~self.use] = 0
         self.max_jump = max_jump * spacing
         self.offset = np.zeros_like(self.points)
+        # Newton steps of the next frame: two while no correction is carried (the first frame,
+        # the first after a hand-off: the Gabor start lies up to ~0.8 px off at the wall and
+        # one step leaves the point short of its phase pair), then one from the carried start
+        self.steps = 2
         self.wave_fit: WaveVectorFit | None = None  # set by the hand-off
 
     def _inverse_gradients(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -423,6 +427,7 @@ class DenseRefiner:
         measured[~self.ok] = np.nan  # only points the fit sees resolve the offset
         self.target = signed_targets(self.target, a, measured, self.points, old)[0]
         self.max_jump *= new_spacing / old_spacing
+        self.steps = 2  # the carried corrections are the old family's
 
     def _image_wavevectors(
         self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray
@@ -456,7 +461,8 @@ class DenseRefiner:
         dk = np.einsum("nabc,ncd->nabd", local_gradients(self.points, k, self.nbr, self.use), inv)
         dk = np.where(sane[:, None, None, None], dk, 0.0)
         x, res = refine_points(self.fit, image, certainty, start, k, self.target, self.nominal,
-                               dk=dk)
+                               dk=dk, n_iter=self.steps)
+        self.steps = 1
         good = self.ok & (res < self.tol) & (np.hypot(*(x - robust).T) <= self.max_jump)
         self.k = np.where(good[:, None, None], k, self.k)
         self.offset = np.where(good[:, None], x - robust, self.offset)
