@@ -340,13 +340,10 @@ def test_refiner_wavevectors_after_the_hand_off_come_from_the_image(deformed_gri
     assert np.median(k_error) < 0.03
     assert np.median(np.hypot(*(placed - truth)[good].T)) < 0.3
 
-def test_refiner_keeps_the_radial_stretch_of_a_thickening_ring_after_the_hand_off():
-    """After the hand-off the wave vectors fitted to the frame keep the wall's radial
-    stretch where it varies across the wall (largest at the endocardium): a ring of
-    radius 12-22 px thickening incompressibly (through-plane stretch 0.85, endocardium
-    to 9 px), signed 1-1 SPAMM of 7 px tags (the family's period 9.9 px, about the
-    wall), no noise.  A single window's fit averages the stretch over the wall and comes
-    out 0.11 short."""
+def _ring_at_the_hand_off():
+    """A ring of radius 12-22 px thickening incompressibly (through-plane stretch 0.85,
+    endocardium to 9 px), signed 1-1 SPAMM of 7 px tags (the family's period 9.9 px, about
+    the wall), no noise: a refiner of its points handed off to the signed family at ES."""
     size, spacing, c = 72, 7.0, np.array([35.7, 36.2])
     r_in, r_out, endo, lam_l = 12.0, 22.0, 9.0, 0.85
     th = np.deg2rad([45.0, -45.0])
@@ -374,15 +371,36 @@ def test_refiner_keeps_the_radial_stretch_of_a_thickening_ring_after_the_hand_of
     frame, cert = image(X, 0.3, es_ring), es_ring.reshape(size, size).astype(float)
     signed, a = signed_family(k0)
     refiner.hand_off(signed, a, frame, cert, moved)
-    _, residual = refiner.step(frame, cert, moved)
     u = (moved - c) / np.hypot(*(moved - c).T)[:, None]
+    stretch = (radius / (lam_l * es_radius(radius)), es_radius(radius) / radius)
+    return refiner, frame, cert, moved, u, stretch, signed
+
+
+def test_refiner_keeps_the_radial_stretch_of_a_thickening_ring_after_the_hand_off():
+    """After the hand-off the wave vectors fitted to the frame keep the wall's radial
+    stretch where it varies across the wall (largest at the endocardium,
+    :func:`_ring_at_the_hand_off`).  A single window's fit averages the stretch over the
+    wall and comes out 0.11 short."""
+    refiner, frame, cert, moved, u, stretch, signed = _ring_at_the_hand_off()
+    _, residual = refiner.step(frame, cert, moved)
     F = np.linalg.inv(np.linalg.solve(signed, refiner.k))  # K = K_0 F^-1
     good = np.isfinite(residual)
     bias = [np.median((np.einsum("na,nab,nb->n", v, F, v) - true)[good])
-            for v, true in ((u, radius / (lam_l * es_radius(radius))),
-                            (u[:, ::-1] * [-1, 1], es_radius(radius) / radius))]
+            for v, true in ((u, stretch[0]), (u[:, ::-1] * [-1, 1], stretch[1]))]
     assert good.mean() > 0.9
     assert abs(bias[0]) < 0.06 and abs(bias[1]) < 0.02
+
+
+def test_refiner_reaches_the_phase_pair_in_the_first_frame_after_the_hand_off():
+    """No correction is carried into the first frame of the signed family, and the Gabor
+    start lies off at the wall: from 0.6 px off radially, one Newton step left a median phase
+    residual of 0.0074 rad (the human apical SA8: 0.13 rad); the refiner takes two there."""
+    refiner, frame, cert, moved, u, _, _ = _ring_at_the_hand_off()
+    placed, residual = refiner.step(frame, cert, moved + 0.6 * u)
+    good = np.isfinite(residual)
+    assert good.mean() > 0.9
+    assert np.median(residual[good]) < 1e-3
+    assert np.median(np.hypot(*(placed - moved)[good].T)) < 0.2
 
 
 def test_local_gradients_of_an_affine_map():
