@@ -323,9 +323,10 @@ class _PlaneTracker:
         # tag contrast over the point and its dense neighborhood, in noise units
         noise = self._noise(t, cert)
         snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
-        self.held = bool(np.median(snr_d) < _NO_TAGS_SNR)
+        self.snr_dense.append(float(np.median(snr_d)))
+        self.held = self.snr_dense[-1] < _NO_TAGS_SNR
         if self.held:
-            self._hold(t, snr_d)
+            self._hold(t)
             return
         n_tag, sel = self.n_tag, self.sel
         prior = self.ctrl + np.median((xd[t] - self.dense)[self.nbr_c], axis=1)
@@ -348,19 +349,17 @@ class _PlaneTracker:
         self.conf[t] = conf
         snr_c = np.min(amp, axis=1) / _sample(noise, self.xc[t])
         self.snr[t] = np.minimum(snr_c, np.median(snr_d[self.nbr_s], axis=1))
-        self.snr_dense.append(float(np.median(snr_d)))
         faded = self.snr_dense[-1] < _HANDOFF_CHECK * self.snr_dense[0]
         if self.opt.handoff and self.handoff is None and (faded or t % 3 == 0) \
                 and t + 1 < len(self.frames):
             self._try_hand_off(t)
 
-    def _hold(self, t: int, snr_d: np.ndarray) -> None:
+    def _hold(self, t: int) -> None:
         """Frame ``t`` shows the plane no tags (its material left the slab, as a basal slice's
-        does in systole; ``snr_d`` (N,) the dense pixels' tag SNR): searches would follow the
-        noise, so every point keeps its last position, unobserved, until the tags return."""
+        does in systole): searches would follow the noise, so every point keeps its last
+        position, unobserved, until the tags return."""
         self.xd[t], self.xc[t] = self.xd[t - 1], self.xc[t - 1]
         self.resid[t], self.conf[t], self.snr[t] = np.inf, 0.0, 0.0
-        self.snr_dense.append(float(np.median(snr_d)))
 
     def _try_hand_off(self, t: int) -> None:
         """Track the signed SPAMM family from frame ``t + 1`` on once it carries the tags
