@@ -645,14 +645,18 @@ def test_apical_human_spamm_slice_keeps_its_tracks_after_end_systole():
     assert np.median(err[after][valid]) < 1.0
 
 
-def test_basal_human_slice_finds_its_tracks_again_when_its_material_returns():
+@pytest.mark.parametrize("tag_angle_deg", [0.0, 20.0])
+def test_basal_human_slice_finds_its_tracks_again_when_its_material_returns(tag_angle_deg):
     """The human preset's basal SA0 alone: its material leaves the slab in systole (frames
     6-15 show no myocardium) and returns in diastole, with the tags faded past the tag
     family meanwhile.  Searches over a frame without tags followed the noise, and the tracks
     came back 9-10 px off (0.19 of them valid in the last third of the cycle).  The points
     hold their positions while the plane shows no tags and the hand-off is tried when the
-    tags return."""
-    _, tracks, err = _human_slice()
+    tags return.  With the tags at 20 degrees the plane's tag SNR is 2.55 in frame 14, one
+    frame before the signed family carries the tags: the hold ended there, the faded tag
+    family's searches left the material and the hand-off never passed (0.07-0.18 valid after
+    it, 2-5 px off); the hold lasts until the tags are back at the contrast floor."""
+    _, tracks, err = _human_slice(tag_angle_deg=tag_angle_deg)
     seen = np.isfinite(err)
     assert seen[tracks.n_frames // 3].mean() == 0  # the material left the slab
     late = slice(2 * tracks.n_frames // 3, None)

@@ -324,7 +324,10 @@ class _PlaneTracker:
         noise = self._noise(t, cert)
         snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
         self.snr_dense.append(float(np.median(snr_d)))
-        self.held = self.snr_dense[-1] < _NO_TAGS_SNR
+        # a held plane resumes only once its tags are back above the contrast floor: below
+        # it a search follows faded tags off the material and the few points over the
+        # floor are then valid at the wrong place
+        self.held = self.snr_dense[-1] < (opt.min_tag_snr if self.held else _NO_TAGS_SNR)
         if self.held:
             self._hold(t)
             return
@@ -357,7 +360,9 @@ class _PlaneTracker:
     def _hold(self, t: int) -> None:
         """Frame ``t`` shows the plane no tags (its material left the slab, as a basal slice's
         does in systole): searches would follow the noise, so every point keeps its last
-        position, unobserved, until the tags return."""
+        position, unobserved, until the tags return: until the plane's median tag SNR is
+        back at the contrast floor ``min_tag_snr`` (it enters the hold below
+        ``_NO_TAGS_SNR``), or the signed SPAMM family takes over (:meth:`_try_hand_off`)."""
         self.xd[t], self.xc[t] = self.xd[t - 1], self.xc[t - 1]
         self.resid[t], self.conf[t], self.snr[t] = np.inf, 0.0, 0.0
 
