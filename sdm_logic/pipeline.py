@@ -203,8 +203,9 @@ class AnalysisResult:
     def quality(self) -> QualityReport:
         """Quality verdict: lost tracks, gross errors, phase residuals, solver convergence.
 
-        Lost tracks whose material the fit moved out of their slice, where the
-        crossing planes observe that motion, are explained, not counted
+        Lost tracks whose material the fit moved out of their slice (out of a
+        slab the base has entered: beyond its face), where the crossing planes
+        observe that motion, are explained, not counted
         (:func:`sdm_logic.quality.explained_losses`); a model mostly beyond its
         tracked SA slices is questionable (:func:`sdm_logic.quality.sa_coverage`).
         """
@@ -216,6 +217,7 @@ class AnalysisResult:
         explained = explained_losses(
             self.model.points[ctrl], fit.positions[:, ctrl], valid, plane, gross,
             [p.geometry for p in self.study.planes],
+            base=(self.model.base_center, self.model.long_axis),
         )
         sa = [n for n, p in enumerate(self.study.planes) if p.kind == "SA"]
         coverage = sa_coverage(self.model.points, [self.study.planes[n].geometry for n in sa],

@@ -115,6 +115,7 @@ if TYPE_CHECKING:
 __all__ = [
     "EXTRAPOLATED", "OBSERVING_COSINE", "QualityThresholds", "QualityReport", "SACoverage",
     "Verdict", "assess", "explained_losses", "gross_error_flags", "sa_coverage",
+    "slab_myocardium",
 ]
 
 Verdict = Literal["good", "questionable", "failed"]
@@ -353,6 +354,55 @@ between their normals is below this (45 degrees): at least 71 % of a displacemen
 other plane's normal then lies in its image plane."""
 
 
+def slab_myocardium(
+    ed_positions: np.ndarray,
+    positions: np.ndarray,
+    plane: np.ndarray,
+    geometries: Sequence[PlaneGeometry],
+    base: tuple[np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """Fraction of each track's slab column that the fitted motion leaves below the base.
+
+    The column is the segment of the slab (one slice thickness along the
+    plane normal) through the fitted position's projection onto the plane;
+    the base plane is carried by the track's own material displacement (the
+    base descends at least as far as the material below it, so the fraction
+    is not underestimated).  With a box slab profile the column's tag
+    amplitude is this fraction of a full column's.
+
+    Parameters
+    ----------
+    ed_positions : ndarray of shape (m, 3)
+        ED positions of the tracks' material points, mm.
+    positions : ndarray of shape (F, m, 3)
+        Their fitted positions, mm.
+    plane : ndarray of shape (m,), int
+        Plane of each track, indexing ``geometries``.
+    geometries : sequence of PlaneGeometry
+        The study's planes.
+    base : tuple of two ndarrays of shape (3,)
+        A point of the ED base plane and its unit normal toward the base, mm.
+
+    Returns
+    -------
+    ndarray of shape (F, m)
+        In [0, 1]; 1 for a column wholly on the myocardium's side (every
+        column of a plane parallel to the long axis below the base).
+    """
+    point, axis = (np.asarray(b, float) for b in base)
+    normal = np.stack([g.normal for g in geometries])[plane]
+    origin = np.stack([g.origin for g in geometries])[plane]
+    half = 0.5 * np.array([g.thickness for g in geometries])[plane]
+    cos = normal @ axis
+    sign = np.where(cos < 0, -1.0, 1.0)
+    height = (np.asarray(ed_positions, float) - point) @ axis  # below the base: < 0
+    offset = np.einsum("fmk,mk->fm", np.asarray(positions, float) - origin, normal) * sign
+    # the column's points o + s n, |s| <= half, lie below the carried base for s < edge
+    edge = offset - height / np.maximum(np.abs(cos), 1e-12)
+    edge = np.where(np.isnan(edge), np.inf, edge)  # an unknown position empties nothing
+    return np.clip((edge + half) / (2 * half), 0.0, 1.0)
+
+
 def explained_losses(
     ed_positions: np.ndarray,
     positions: np.ndarray,
@@ -362,6 +412,7 @@ def explained_losses(
     geometries: Sequence[PlaneGeometry],
     *,
     thresholds: QualityThresholds | None = None,
+    base: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Lost tracks explained by the fitted motion carrying their material out of the slice.
 
@@ -379,6 +430,15 @@ def explained_losses(
     observed ones gross errors).  A study without crossing planes (SA-only)
     explains nothing: its through-plane motion is not observed.
 
+    With the model's ``base`` plane, a slab the base has entered empties
+    instead of being refilled, and a lost track of it is explained once its
+    fitted material point lies beyond the slab's face (more than half the
+    slice thickness from the plane, no pixel margin) while the fitted base
+    lies inside its slab column by more than one pixel
+    (:func:`slab_myocardium` below ``1 - pixel / thickness``): the partial
+    volume of the base's exit, where the column's tag contrast falls with its
+    myocardium (module docstring).
+
     Parameters
     ----------
     ed_positions : ndarray of shape (m, 3)
@@ -395,13 +455,18 @@ def explained_losses(
         The study's planes (origin, normal and slice thickness, mm).
     thresholds : QualityThresholds, optional
         Limits of a good frame, applied to the crossing planes' tracks.
+    base : tuple of two ndarrays of shape (3,), optional
+        A point of the ED base plane and its unit normal toward the base, mm
+        (the model's ``base_center`` and ``long_axis``); None: no slab is
+        taken to empty.
 
     Returns
     -------
     ndarray of shape (F, m), bool
         Lost tracks whose fitted position lies more than half the slice
-        thickness plus one pixel from their plane, in frames where their
-        slab's through-plane motion is observed.
+        thickness plus one pixel from their plane, or more than half the
+        slice thickness in a slab the fitted base has entered, in frames where
+        their slab's through-plane motion is observed.
     """
     valid, gross, plane = np.asarray(valid, bool), np.asarray(gross, bool), np.asarray(plane)
     positions, ed_positions = np.asarray(positions, float), np.asarray(ed_positions, float)
@@ -411,9 +476,16 @@ def explained_losses(
     normal = np.stack([g.normal for g in geometries])
     origin = np.stack([g.origin for g in geometries])
     half = 0.5 * np.array([g.thickness for g in geometries])
-    reach = half + np.array([np.max(g.spacing) for g in geometries])
-    offset = np.einsum("fmk,mk->fm", positions - origin[plane], normal[plane])
-    out = ~valid & (np.abs(np.nan_to_num(offset)) > reach[plane])
+    pixel = np.array([np.max(g.spacing) for g in geometries])
+    offset = np.abs(np.nan_to_num(
+        np.einsum("fmk,mk->fm", positions - origin[plane], normal[plane])))
+    out = offset > half[plane] + pixel[plane]
+    if base is not None:
+        filled = slab_myocardium(ed_positions, positions, plane, geometries, base)
+        at_ed = slab_myocardium(ed_positions, ed_positions[None], plane, geometries, base)
+        emptied = at_ed - filled > pixel[plane] / (2 * half[plane])
+        out |= emptied & (offset > half[plane])
+    out &= ~valid
     crossing = np.abs(normal @ normal.T) < OBSERVING_COSINE
     lim = thresholds or QualityThresholds()
     for p in np.unique(plane[out.any(axis=0)]):

@@ -20,6 +20,7 @@ from sdm_logic.quality import (
     explained_losses,
     gross_error_flags,
     sa_coverage,
+    slab_myocardium,
 )
 from sdm_logic.report import write_summary
 from sdm_logic.tagging import ControlTracks
@@ -259,6 +260,64 @@ def test_explained_losses_need_the_slab_left_and_the_motion_observed():
     with pytest.raises(InputError, match="positions must be"):
         explained_losses(ed, positions[:, :3], valid, plane, gross, geometries)
 
+
+
+def _column_below(ed, positions, geometry, base, samples=20000):
+    """Independent :func:`slab_myocardium`: the slab column sampled point by point."""
+    point, axis = base
+    x = positions - np.outer(geometry.distance(positions), geometry.normal)  # onto the plane
+    s = ((np.arange(samples) + 0.5) / samples - 0.5) * geometry.thickness
+    column = x[:, None, :] + s[None, :, None] * geometry.normal
+    carried = point + (positions - ed)[:, None, :]  # the base moves with the material
+    return np.mean(np.einsum("nsk,k->ns", column - carried, axis) < 0, axis=1)
+
+
+def test_slab_myocardium_against_the_sampled_column():
+    geometries, ed, plane = _crossing_planes()
+    tilt = np.deg2rad(30)  # an SA plane tilted 30 degrees, its normal toward the apex
+    sa = PlaneGeometry(np.zeros(3), np.array([[1.0, 0, 0], [0, np.cos(tilt), np.sin(tilt)],
+                                              [0, np.sin(tilt), -np.cos(tilt)]]), (0.25, 0.25),
+                       2.0)
+    base = (np.array([0.0, 0.0, 1.3]), np.array([0.0, 0.0, 1.0]))
+    rng = np.random.default_rng(0)
+    moved = ed[None] + rng.uniform(-1.5, 1.5, (3, *ed.shape))
+    for geometry in (geometries[0], sa):
+        phi = slab_myocardium(ed, moved, np.zeros(len(ed), int), [geometry], base)
+        for f in range(3):
+            want = _column_below(ed, moved[f], geometry, base)
+            assert np.abs(phi[f] - want).max() < 1e-3
+            assert ((want > 0) & (want < 1)).any() and (want == 1).any()  # partly and wholly
+
+
+def test_partial_volume_loss_of_a_basal_slab_is_explained():
+    """SA slab 2 mm thick (|z| <= 1), base 0.4 mm above its top face; its material descends
+    1.2 mm: beyond the face by less than a pixel (0.25 mm), 60 % of the column below the base.
+    The loss is explained only where the base entered the slab, the material left it and the
+    LA plane observes the motion."""
+    geometries, ed, plane = _crossing_planes()
+    sa = plane == 0
+    positions = np.repeat(ed[None], 5, axis=0)
+    positions[1, sa, 2] = -1.2  # the base's exit: out of the slab, the slab 60 % full
+    positions[2, sa, 2] = -0.9  # partial volume, the material still in the slab
+    positions[3, sa, 2] = 1.2  # the material rose out of the slab: the column stays full
+    positions[4, sa, 2] = -1.2
+    valid = np.ones((5, len(plane)), bool)
+    valid[1:, sa] = False
+    gross = np.zeros_like(valid)
+    gross[4, plane == 1] = True  # frame 4: the crossing plane's observations are gross errors
+    near = (np.array([0.0, 0.0, 1.4]), np.array([0.0, 0.0, 1.0]))
+    far = (np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 1.0]))  # a mid slab: refilled
+    phi = slab_myocardium(ed, positions, plane, geometries, near)
+    assert phi[1, sa] == pytest.approx(0.6) and phi[0, sa] == pytest.approx(1.0)
+    explained = explained_losses(ed, positions, valid, plane, gross, geometries, base=near)
+    assert explained[:, sa].all(axis=1).tolist() == [False, True, False, False, False]
+    assert not explained[:, ~sa].any()
+    for base in (None, far):
+        assert not explained_losses(ed, positions, valid, plane, gross, geometries,
+                                    base=base).any()
+    alone = explained_losses(ed[sa], positions[:, sa], valid[:, sa], plane[sa], gross[:, sa],
+                             geometries, base=near)
+    assert not alone.any()  # SA-only: nothing explained
 
 # -- unreliable studies from a small phantom --------------------------------------------------
 
