@@ -7,13 +7,14 @@ tracks at its contrast floor (``TrackingOptions.min_tag_snr``).  For one
 variant of ``bench_protocols.py`` (default ``human``), simulated with seed 0 and
 analyzed by ``compare_methods`` with default settings, this prints
 
-- per frame of one plane (default ``SA0``, frames 3-7): the lost fraction, how
+- per frame of one plane (default ``SA0``, frames 1-7): the lost fraction, how
   many lost tracks failed the contrast floor and the phase-residual limit, and
   for the lost tracks the median true and fitted through-plane offset of their
   material (slice thicknesses), the true and the fitted fraction of their slab
   column holding myocardium (:func:`sdm_logic.quality.slab_myocardium`), their
-  median tag SNR and the plane's median tag SNR over that of the next plane of
-  the stack (a full slab in the same frame);
+  median tag SNR; and over all the plane's tracks, the median true column
+  myocardium and the plane's median tag SNR over that of the next plane of the
+  stack (a full slab in the same frame);
 - for every method, the verdict and reasons without the base (``base=None``:
   the rule before the partial-volume case) and with it;
 - every lost track the partial-volume case newly explains (plane, frame,
@@ -26,7 +27,7 @@ The tag SNR is read from the tracker (``_PlaneTracker.snr``, the quantity the
 contrast floor tests); the truth from ``phantom.motion``.
 
 Run: ``python benchmarks/bench_partial_volume.py [--variant human] [--plane SA0]
-[--frames 3 4 5 6 7]``.
+[--frames 1 2 3 4 5 6 7]`` (human: about 4 min).
 """
 
 from __future__ import annotations
@@ -83,9 +84,11 @@ def quality(result: AnalysisResult, with_base: bool):
     valid, plane = tracks.valid[:, used], tracks.plane[used]
     gross = gross_error_flags(fit.outliers, fit.residuals, fit.method, gamma)
     base = (result.model.base_center, result.model.long_axis) if with_base else None
+    residual = tracks.residual[:, used]
     explained = explained_losses(result.model.points[ctrl], fit.positions[:, ctrl], valid, plane,
-                                 gross, [p.geometry for p in result.study.planes], base=base)
-    report = assess(valid, plane, gross, tracks.residual[:, used], converged=fit.converged,
+                                 gross, [p.geometry for p in result.study.planes], base=base,
+                                 residual=residual)
+    report = assess(valid, plane, gross, residual, converged=fit.converged,
                     iterations=fit.n_iter, plane_names=[p.name for p in result.study.planes],
                     explained=explained, coverage=result.quality.coverage)
     return report, explained
@@ -104,20 +107,21 @@ def _plane_table(phantom, result, snr, name, frames) -> None:
     valid, resid = result.tracks.valid[:, used], result.tracks.residual[:, used]
     print(f"{name} (thickness {g.thickness:g} mm, contrast floor {FLOOR:g}): frame | lost | "
           "contrast / residual | true, fitted |offset|/T | true, fitted column myocardium | "
-          f"tag SNR | plane SNR / {names[p + 1]}'s")
+          f"tag SNR | plane: true column myocardium, SNR / {names[p + 1]}'s")
     for f in frames:
         lost = ~valid[f] & sel
+        whole = np.median(true_column(phantom, g, ed[sel], f)[0])
+        ratio = np.median(snr[f, sel]) / np.median(snr[f, nxt])
         if not lost.any():
-            print(f"  {f:2d} | 0.00 | no lost track")
+            print(f"  {f:2d} | 0.00 | no lost track | {whole:.2f}, {ratio:.2f}")
             continue
         frac, off = true_column(phantom, g, ed[lost], f)
         true_off = np.median(np.abs(off)) / g.thickness
         fit_off = np.median(np.abs(g.distance(fitted[f, lost]))) / g.thickness
-        ratio = np.median(snr[f, sel]) / np.median(snr[f, nxt])
         print(f"  {f:2d} | {lost.sum() / sel.sum():.2f} | {np.sum(snr[f, lost] < FLOOR)} / "
               f"{np.sum(~(resid[f, lost] < CONVERGED))} | {true_off:.2f}, {fit_off:.2f} | "
               f"{np.median(frac):.2f}, {np.median(filled[f, lost]):.2f} | "
-              f"{np.median(snr[f, lost]):.2f} | {ratio:.2f}")
+              f"{np.median(snr[f, lost]):.2f} | {whole:.2f}, {ratio:.2f}")
 
 
 def _wrong(phantom, result, explained) -> int:
@@ -152,7 +156,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="human", choices=list(VARIANTS))
     ap.add_argument("--plane", default="SA0")
-    ap.add_argument("--frames", type=int, nargs="+", default=[3, 4, 5, 6, 7])
+    ap.add_argument("--frames", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6, 7])
     args = ap.parse_args()
     preset, changes = VARIANTS[args.variant]
     phantom = simulate(PhantomParameters.preset(preset, **changes), seed=0)

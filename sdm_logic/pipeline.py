@@ -217,7 +217,7 @@ class AnalysisResult:
         explained = explained_losses(
             self.model.points[ctrl], fit.positions[:, ctrl], valid, plane, gross,
             [p.geometry for p in self.study.planes],
-            base=(self.model.base_center, self.model.long_axis),
+            base=(self.model.base_center, self.model.long_axis), residual=residual,
         )
         sa = [n for n, p in enumerate(self.study.planes) if p.kind == "SA"]
         coverage = sa_coverage(self.model.points, [self.study.planes[n].geometry for n in sa],

@@ -49,8 +49,9 @@ holds myocardium (:func:`slab_myocardium`: the column through the fitted
 position, the base plane carried by the track's own material, which descends
 no further than the base), and the tracker drops a track whose tag SNR falls
 under its contrast floor (``TrackingOptions.min_tag_snr = 4``).  Given the
-model's base plane, a lost track is then also explained when its fitted
-material point lies beyond the slab's face (more than half the slice
+model's base plane and the tracks' phase residuals, a track lost to the
+contrast floor (its phase search converged, :data:`PHASE_MATCH`) is then also
+explained when its fitted material point lies beyond the slab's face (more than half the slice
 thickness from the plane, no pixel margin: the track's own material is no
 longer imaged and less than half of its ED column remains in the slab) and the
 fitted motion removed more than one pixel over the slice thickness of the
@@ -67,10 +68,11 @@ median tag SNR over SA1's (a full slab in the same frame) 0.93, 0.68, 0.49, so
 the tags fade with the column.  In frame 5, 84 % of SA0's tracks are lost
 (167 of 171 under the contrast floor, median tag SNR 2.9), their material
 0.65 slice thicknesses from the plane in truth and 0.64 in the fit, beyond the
-face by less than a pixel (0.66): unexplained before, now explained (137
-tracks more, and 11 in frame 16 as the base rises back, material at least 0.58
-thicknesses out in truth; 2677 -> 2825 explained tracks over the study, none
-whose true material lies within half the thickness of its plane).  From frame 6 on the
+face by less than a pixel (0.66): unexplained before, now explained (123
+tracks more, every one at least 0.64 thicknesses out in truth; 2677 -> 2800
+explained tracks over the study, none whose true material lies within half the
+thickness of its plane).  Without the contrast condition 11 tracks of frame 16
+that failed their phase match at tag SNR 6.8 would be explained too.  From frame 6 on the
 plane shows no tags (column myocardium 0.34, 0.16, then 0) and the general rule
 explains its losses.  The rule changes nothing in the mouse default and SNR 8
 studies, and the human LA-stripes and 14-slice studies gain explained tracks
@@ -150,7 +152,7 @@ if TYPE_CHECKING:
 __all__ = [
     "EXTRAPOLATED", "OBSERVING_COSINE", "QualityThresholds", "QualityReport", "SACoverage",
     "Verdict", "assess", "explained_losses", "gross_error_flags", "sa_coverage",
-    "slab_myocardium",
+    "PHASE_MATCH", "slab_myocardium",
 ]
 
 Verdict = Literal["good", "questionable", "failed"]
@@ -389,6 +391,12 @@ between their normals is below this (45 degrees): at least 71 % of a displacemen
 other plane's normal then lies in its image plane."""
 
 
+PHASE_MATCH = 0.35
+"""Largest phase residual of a track the tracker accepts, rad (``sdm_logic.tagging.tracking``):
+a track lost with a smaller one was dropped by the contrast floor (or left the image or the
+plausible myocardium), not by a failed phase match."""
+
+
 def slab_myocardium(
     ed_positions: np.ndarray,
     positions: np.ndarray,
@@ -448,6 +456,7 @@ def explained_losses(
     *,
     thresholds: QualityThresholds | None = None,
     base: tuple[np.ndarray, np.ndarray] | None = None,
+    residual: np.ndarray | None = None,
 ) -> np.ndarray:
     """Lost tracks explained by the fitted motion carrying their material out of the slice.
 
@@ -465,14 +474,15 @@ def explained_losses(
     observed ones gross errors).  A study without crossing planes (SA-only)
     explains nothing: its through-plane motion is not observed.
 
-    With the model's ``base`` plane, a slab the base has entered empties
-    instead of being refilled, and a lost track of it is explained once its
-    fitted material point lies beyond the slab's face (more than half the
-    slice thickness from the plane, no pixel margin) while the fitted base
-    lies inside its slab column by more than one pixel
-    (:func:`slab_myocardium` below ``1 - pixel / thickness``): the partial
-    volume of the base's exit, where the column's tag contrast falls with its
-    myocardium (module docstring).
+    With the model's ``base`` plane and the tracks' phase ``residual``, a
+    slab the base has entered empties instead of being refilled, and a track
+    of it lost to the contrast floor (its phase search converged: residual
+    below :data:`PHASE_MATCH`) is explained once its fitted material point
+    lies beyond the slab's face (more than half the slice thickness from the
+    plane, no pixel margin) and the fitted motion removed more than one pixel
+    over the slice thickness of its column's myocardium since ED
+    (:func:`slab_myocardium`): the partial volume of the base's exit, where the
+    column's tag contrast falls with its myocardium (module docstring).
 
     Parameters
     ----------
@@ -494,20 +504,27 @@ def explained_losses(
         A point of the ED base plane and its unit normal toward the base, mm
         (the model's ``base_center`` and ``long_axis``); None: no slab is
         taken to empty.
+    residual : ndarray of shape (F, m), optional
+        Phase residuals of the tracks, rad (:attr:`ControlTracks.residual
+        <sdm_logic.tagging.ControlTracks.residual>`); None: no loss is known
+        to be a contrast loss, and no slab is taken to empty.
 
     Returns
     -------
     ndarray of shape (F, m), bool
         Lost tracks whose fitted position lies more than half the slice
-        thickness plus one pixel from their plane, or more than half the
-        slice thickness in a slab the fitted base has entered, in frames where
-        their slab's through-plane motion is observed.
+        thickness plus one pixel from their plane, or, lost to the contrast
+        floor, more than half the slice thickness in a slab the fitted motion
+        emptied, in frames where their slab's through-plane motion is observed.
     """
     valid, gross, plane = np.asarray(valid, bool), np.asarray(gross, bool), np.asarray(plane)
     positions, ed_positions = np.asarray(positions, float), np.asarray(ed_positions, float)
     if positions.shape != (*valid.shape, 3) or ed_positions.shape != positions.shape[1:]:
         raise InputError(f"explained_losses: positions must be (F, m, 3) = {(*valid.shape, 3)} "
                          f"and ed_positions (m, 3), got {positions.shape} and {ed_positions.shape}")
+    if residual is not None and np.shape(residual) != valid.shape:
+        raise InputError(f"explained_losses: residual must be (F, m) = {valid.shape}, got "
+                         f"{np.shape(residual)}")
     normal = np.stack([g.normal for g in geometries])
     origin = np.stack([g.origin for g in geometries])
     half = 0.5 * np.array([g.thickness for g in geometries])
@@ -515,11 +532,11 @@ def explained_losses(
     offset = np.abs(np.nan_to_num(
         np.einsum("fmk,mk->fm", positions - origin[plane], normal[plane])))
     out = offset > half[plane] + pixel[plane]
-    if base is not None:
+    if base is not None and residual is not None:
         filled = slab_myocardium(ed_positions, positions, plane, geometries, base)
         at_ed = slab_myocardium(ed_positions, ed_positions[None], plane, geometries, base)
         emptied = at_ed - filled > pixel[plane] / (2 * half[plane])
-        out |= emptied & (offset > half[plane])
+        out |= emptied & (offset > half[plane]) & (np.asarray(residual) < PHASE_MATCH)
     out &= ~valid
     crossing = np.abs(normal @ normal.T) < OBSERVING_COSINE
     lim = thresholds or QualityThresholds()

@@ -15,6 +15,7 @@ from sdm_logic.phantom import PhantomParameters, simulate, write_phantom
 from sdm_logic.pipeline import SDMParameters, analyze
 from sdm_logic.quality import (
     EXTRAPOLATED,
+    PHASE_MATCH,
     QualityThresholds,
     assess,
     explained_losses,
@@ -292,8 +293,8 @@ def test_slab_myocardium_against_the_sampled_column():
 def test_partial_volume_loss_of_a_basal_slab_is_explained():
     """SA slab 2 mm thick (|z| <= 1), base 0.4 mm above its top face; its material descends
     1.2 mm: beyond the face by less than a pixel (0.25 mm), 60 % of the column below the base.
-    The loss is explained only where the base entered the slab, the material left it and the
-    LA plane observes the motion."""
+    The loss is explained only where the base entered the slab, the material left it, the
+    phase search converged (a contrast loss) and the LA plane observes the motion."""
     geometries, ed, plane = _crossing_planes()
     sa = plane == 0
     positions = np.repeat(ed[None], 5, axis=0)
@@ -303,21 +304,37 @@ def test_partial_volume_loss_of_a_basal_slab_is_explained():
     positions[4, sa, 2] = -1.2
     valid = np.ones((5, len(plane)), bool)
     valid[1:, sa] = False
+    residual = np.full(valid.shape, 0.01)
     gross = np.zeros_like(valid)
     gross[4, plane == 1] = True  # frame 4: the crossing plane's observations are gross errors
     near = (np.array([0.0, 0.0, 1.4]), np.array([0.0, 0.0, 1.0]))
     far = (np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 1.0]))  # a mid slab: refilled
     phi = slab_myocardium(ed, positions, plane, geometries, near)
     assert phi[1, sa] == pytest.approx(0.6) and phi[0, sa] == pytest.approx(1.0)
-    explained = explained_losses(ed, positions, valid, plane, gross, geometries, base=near)
+    explained = explained_losses(ed, positions, valid, plane, gross, geometries, base=near,
+                                 residual=residual)
     assert explained[:, sa].all(axis=1).tolist() == [False, True, False, False, False]
     assert not explained[:, ~sa].any()
-    for base in (None, far):
+    for base, res in ((None, residual), (far, residual), (near, None)):
         assert not explained_losses(ed, positions, valid, plane, gross, geometries,
-                                    base=base).any()
+                                    base=base, residual=res).any()
+    failed = residual.copy()
+    failed[1, np.flatnonzero(sa)[:2]] = np.inf  # two failed phase matches: not contrast losses
+    some = explained_losses(ed, positions, valid, plane, gross, geometries, base=near,
+                            residual=failed)
+    assert some[1, sa].tolist() == [False, False, True, True, True, True]
     alone = explained_losses(ed[sa], positions[:, sa], valid[:, sa], plane[sa], gross[:, sa],
-                             geometries, base=near)
+                             geometries, base=near, residual=residual[:, sa])
     assert not alone.any()  # SA-only: nothing explained
+    with pytest.raises(InputError, match="residual must be"):
+        explained_losses(ed, positions, valid, plane, gross, geometries, base=near,
+                         residual=residual[:, :3])
+
+
+def test_phase_match_is_the_trackers_limit():
+    from sdm_logic.tagging import tracking
+
+    assert PHASE_MATCH == tracking._CONVERGED
 
 # -- unreliable studies from a small phantom --------------------------------------------------
 
