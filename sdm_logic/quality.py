@@ -43,40 +43,42 @@ informative line among the reasons.
 
 A slab the base enters empties instead of being refilled, and its tracks are
 lost before their material is a pixel beyond its face: the partial volume of
-the base's exit.  A slab column's tag amplitude is the average over the slice
-thickness (box profile), so it falls with the fraction of the column that still
-holds myocardium (:func:`slab_myocardium`: the column through the fitted
+the base's exit. A slab column's tag amplitude is the average over the slice
+thickness (box profile), so it falls with the fraction of the column that
+still holds myocardium (:func:`slab_myocardium`: the column through the fitted
 position, the base plane carried by the track's own material, which descends
 no further than the base), and the tracker drops a track whose tag SNR falls
-under its contrast floor (``TrackingOptions.min_tag_snr = 4``).  Given the
+under its contrast floor (``TrackingOptions.min_tag_snr = 4``). Given the
 model's base plane and the tracks' phase residuals, a track lost to the
 contrast floor (its phase search converged, :data:`PHASE_MATCH`) is then also
-explained when its fitted material point lies beyond the slab's face (more than half the slice
-thickness from the plane, no pixel margin: the track's own material is no
-longer imaged and less than half of its ED column remains in the slab) and the
-fitted motion removed more than one pixel over the slice thickness of the
-column's myocardium since ED (the base's fitted position is precise to about a
-pixel), in frames where the crossing planes observe the motion as above.  A
-mid-ventricular slab is refilled by the myocardium beyond it (its column stays
-full), so its losses need the pixel margin of the general rule.  The contrast
-floor itself is not in the rule: the tracks do not carry their tag SNR, and the
-full slab's SNR, against which the floor acts, changes with the tag fading.
-Calibration (``benchmarks/bench_partial_volume.py``, human preset, seed 0,
-SA0 2-10 mm below the ED base, 8 mm slices, 1.3 mm pixels): in frames 3, 4, 5
-the true column myocardium of SA0's tracks is 0.97, 0.75, 0.53 and SA0's
-median tag SNR over SA1's (a full slab in the same frame) 0.93, 0.68, 0.49, so
-the tags fade with the column.  In frame 5, 84 % of SA0's tracks are lost
-(167 of 171 under the contrast floor, median tag SNR 2.9), their material
-0.65 slice thicknesses from the plane in truth and 0.64 in the fit, beyond the
-face by less than a pixel (0.66): unexplained before, now explained (123
-tracks more, every one at least 0.64 thicknesses out in truth; 2677 -> 2800
-explained tracks over the study, none whose true material lies within half the
-thickness of its plane).  Without the contrast condition 11 tracks of frame 16
-that failed their phase match at tag SNR 6.8 would be explained too.  From frame 6 on the
-plane shows no tags (column myocardium 0.34, 0.16, then 0) and the general rule
-explains its losses.  The rule changes nothing in the mouse default and SNR 8
-studies, and the human LA-stripes and 14-slice studies gain explained tracks
-only in their basal slabs (benchmarks/README.md).
+explained when its fitted material point lies beyond the slab's face (more
+than half the slice thickness from the plane, no pixel margin: the track's own
+material is no longer imaged and less than half of its ED column remains in
+the slab) and the fitted motion removed more than one pixel over the slice
+thickness of the column's myocardium since ED (the base's fitted position is
+precise to about a pixel), in frames where the crossing planes observe the
+motion as above. A mid-ventricular slab is refilled by the myocardium beyond
+it (its column stays full), so its losses need the pixel margin of the general
+rule. The contrast floor itself is not in the rule: the tracks do not carry
+their tag SNR, and the full slab's SNR, against which the floor acts, changes
+with the tag fading. Calibration (``benchmarks/bench_partial_volume.py``,
+human preset, seed 0, SA0 2-10 mm below the ED base, 8 mm slices, 1.3 mm
+pixels): in frames 3, 4, 5 the true column myocardium of SA0's tracks is 0.97,
+0.75, 0.53 and SA0's median tag SNR over SA1's (a full slab in the same frame)
+0.93, 0.68, 0.49, so the tags fade with the column. In frame 5, 84 % of SA0's
+tracks are lost (167 of 171 under the contrast floor, median tag SNR 2.9),
+their material 0.65 slice thicknesses from the plane in truth and 0.64 in the
+fit, beyond the face by less than a pixel (0.66): unexplained before, now
+explained (123 tracks more, every one at least 0.64 thicknesses out in truth;
+2677 -> 2800 explained tracks over the study, none whose true material lies
+within half the thickness of its plane). Without the contrast condition 11
+tracks of frame 16 that failed their phase match at tag SNR 6.8 would be
+explained too. From frame 6 on the plane shows no tags (column myocardium
+0.34, 0.16, then 0) and the general rule explains its losses. The rule changes
+nothing in the mouse default and SNR 8 studies or the 14-slice human stack;
+the human LA-stripes study gains 75 explained tracks, all in SA0 (12 of them
+in frame 4 with their material 0.45 thicknesses off in truth, lost to the
+contrast floor at 72-75 % column myocardium; benchmarks/README.md).
 
 The study's SA coverage (:func:`sa_coverage`) is judged once for all frames:
 the in-plane (radial and circumferential) motion is seen only in the SA slices
