@@ -434,14 +434,21 @@ def slab_myocardium(
         In [0, 1]; 1 for a column wholly on the myocardium's side (every
         column of a plane parallel to the long axis below the base).
     """
+    ed_positions, positions = np.asarray(ed_positions, float), np.asarray(positions, float)
+    plane = np.asarray(plane)
     point, axis = (np.asarray(b, float) for b in base)
+    if (positions.ndim != 3 or positions.shape[1:] != ed_positions.shape
+            or ed_positions.shape != (len(plane), 3) or point.shape != (3,) or axis.shape != (3,)):
+        raise InputError(f"slab_myocardium: need positions (F, m, 3), ed_positions (m, 3), plane "
+                         f"(m,) and a base point and axis (3,), got {positions.shape}, "
+                         f"{ed_positions.shape}, {plane.shape}, {point.shape}, {axis.shape}")
     normal = np.stack([g.normal for g in geometries])[plane]
     origin = np.stack([g.origin for g in geometries])[plane]
     half = 0.5 * np.array([g.thickness for g in geometries])[plane]
     cos = normal @ axis
     sign = np.where(cos < 0, -1.0, 1.0)
-    height = (np.asarray(ed_positions, float) - point) @ axis  # below the base: < 0
-    offset = np.einsum("fmk,mk->fm", np.asarray(positions, float) - origin, normal) * sign
+    height = (ed_positions - point) @ axis  # below the base: < 0
+    offset = np.einsum("fmk,mk->fm", positions - origin, normal) * sign
     # the column's points o + s n, |s| <= half, lie below the carried base for s < edge
     edge = offset - height / np.maximum(np.abs(cos), 1e-12)
     edge = np.where(np.isnan(edge), np.inf, edge)  # an unknown position empties nothing

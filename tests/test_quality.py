@@ -288,6 +288,8 @@ def test_slab_myocardium_against_the_sampled_column():
             want = _column_below(ed, moved[f], geometry, base)
             assert np.abs(phi[f] - want).max() < 1e-3
             assert ((want > 0) & (want < 1)).any() and (want == 1).any()  # partly and wholly
+    with pytest.raises(InputError, match="slab_myocardium: need positions"):
+        slab_myocardium(ed, moved[0], np.zeros(len(ed), int), [sa], base)
 
 
 def test_partial_volume_loss_of_a_basal_slab_is_explained():
