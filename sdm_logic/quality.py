@@ -41,6 +41,45 @@ lost-tracks rules use ``lost_fraction - explained_lost_fraction``, and each
 plane whose explained losses kept frames from being questionable gets an
 informative line among the reasons.
 
+A slab the base enters empties instead of being refilled, and its tracks are
+lost before their material is a pixel beyond its face: the partial volume of
+the base's exit. A slab column's tag amplitude is the average over the slice
+thickness (box profile), so it falls with the fraction of the column that
+still holds myocardium (:func:`slab_myocardium`: the column through the fitted
+position, the base plane carried by the track's own material, which descends
+no further than the base), and the tracker drops a track whose tag SNR falls
+under its contrast floor (``TrackingOptions.min_tag_snr = 4``). Given the
+model's base plane and the tracks' phase residuals, a track lost to the
+contrast floor (its phase search converged, :data:`PHASE_MATCH`) is then also
+explained when its fitted material point lies beyond the slab's face (more
+than half the slice thickness from the plane, no pixel margin: the track's own
+material is no longer imaged and less than half of its ED column remains in
+the slab) and the fitted motion removed more than one pixel over the slice
+thickness of the column's myocardium since ED (the base's fitted position is
+precise to about a pixel), in frames where the crossing planes observe the
+motion as above. A mid-ventricular slab is refilled by the myocardium beyond
+it (its column stays full), so its losses need the pixel margin of the general
+rule. The contrast floor itself is not in the rule: the tracks do not carry
+their tag SNR, and the full slab's SNR, against which the floor acts, changes
+with the tag fading. Calibration (``benchmarks/bench_partial_volume.py``,
+human preset, seed 0, SA0 2-10 mm below the ED base, 8 mm slices, 1.3 mm
+pixels): in frames 3, 4, 5 the true column myocardium of SA0's tracks is 0.97,
+0.75, 0.53 and SA0's median tag SNR over SA1's (a full slab in the same frame)
+0.93, 0.68, 0.49, so the tags fade with the column. In frame 5, 84 % of SA0's
+tracks are lost (167 of 171 under the contrast floor, median tag SNR 2.9),
+their material 0.65 slice thicknesses from the plane in truth and 0.64 in the
+fit, beyond the face by less than a pixel (0.66): unexplained before, now
+explained (123 tracks more, every one at least 0.64 thicknesses out in truth;
+2677 -> 2800 explained tracks over the study, none whose true material lies
+within half the thickness of its plane). Without the contrast condition 11
+tracks of frame 16 that failed their phase match at tag SNR 6.8 would be
+explained too. From frame 6 on the plane shows no tags (column myocardium
+0.34, 0.16, then 0) and the general rule explains its losses. The rule changes
+nothing in the mouse default and SNR 8 studies or the 14-slice human stack;
+the human LA-stripes study gains 75 explained tracks, all in SA0 (12 of them
+in frame 4 with their material 0.45 thicknesses off in truth, lost to the
+contrast floor at 72-75 % column myocardium; benchmarks/README.md).
+
 The study's SA coverage (:func:`sa_coverage`) is judged once for all frames:
 the in-plane (radial and circumferential) motion is seen only in the SA slices
 that were tracked, so between two of them the model interpolates it and
@@ -115,6 +154,7 @@ if TYPE_CHECKING:
 __all__ = [
     "EXTRAPOLATED", "OBSERVING_COSINE", "QualityThresholds", "QualityReport", "SACoverage",
     "Verdict", "assess", "explained_losses", "gross_error_flags", "sa_coverage",
+    "PHASE_MATCH", "slab_myocardium",
 ]
 
 Verdict = Literal["good", "questionable", "failed"]
@@ -353,6 +393,68 @@ between their normals is below this (45 degrees): at least 71 % of a displacemen
 other plane's normal then lies in its image plane."""
 
 
+PHASE_MATCH = 0.35
+"""Largest phase residual of a track the tracker accepts, rad (``sdm_logic.tagging.tracking``):
+a track lost with a smaller one was dropped by the contrast floor (or left the image or the
+plausible myocardium), not by a failed phase match."""
+
+
+def slab_myocardium(
+    ed_positions: np.ndarray,
+    positions: np.ndarray,
+    plane: np.ndarray,
+    geometries: Sequence[PlaneGeometry],
+    base: tuple[np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """Fraction of each track's slab column that the fitted motion leaves below the base.
+
+    The column is the segment of the slab (one slice thickness along the
+    plane normal) through the fitted position's projection onto the plane;
+    the base plane is carried by the track's own material displacement (the
+    base descends at least as far as the material below it, so the fraction
+    is not underestimated).  With a box slab profile the column's tag
+    amplitude is this fraction of a full column's.
+
+    Parameters
+    ----------
+    ed_positions : ndarray of shape (m, 3)
+        ED positions of the tracks' material points, mm.
+    positions : ndarray of shape (F, m, 3)
+        Their fitted positions, mm.
+    plane : ndarray of shape (m,), int
+        Plane of each track, indexing ``geometries``.
+    geometries : sequence of PlaneGeometry
+        The study's planes.
+    base : tuple of two ndarrays of shape (3,)
+        A point of the ED base plane and its unit normal toward the base, mm.
+
+    Returns
+    -------
+    ndarray of shape (F, m)
+        In [0, 1]; 1 for a column wholly on the myocardium's side (every
+        column of a plane parallel to the long axis below the base).
+    """
+    ed_positions, positions = np.asarray(ed_positions, float), np.asarray(positions, float)
+    plane = np.asarray(plane)
+    point, axis = (np.asarray(b, float) for b in base)
+    if (positions.ndim != 3 or positions.shape[1:] != ed_positions.shape
+            or ed_positions.shape != (len(plane), 3) or point.shape != (3,) or axis.shape != (3,)):
+        raise InputError(f"slab_myocardium: need positions (F, m, 3), ed_positions (m, 3), plane "
+                         f"(m,) and a base point and axis (3,), got {positions.shape}, "
+                         f"{ed_positions.shape}, {plane.shape}, {point.shape}, {axis.shape}")
+    normal = np.stack([g.normal for g in geometries])[plane]
+    origin = np.stack([g.origin for g in geometries])[plane]
+    half = 0.5 * np.array([g.thickness for g in geometries])[plane]
+    cos = normal @ axis
+    sign = np.where(cos < 0, -1.0, 1.0)
+    height = (ed_positions - point) @ axis  # below the base: < 0
+    offset = np.einsum("fmk,mk->fm", positions - origin, normal) * sign
+    # the column's points o + s n, |s| <= half, lie below the carried base for s < edge
+    edge = offset - height / np.maximum(np.abs(cos), 1e-12)
+    edge = np.where(np.isnan(edge), np.inf, edge)  # an unknown position empties nothing
+    return np.clip((edge + half) / (2 * half), 0.0, 1.0)
+
+
 def explained_losses(
     ed_positions: np.ndarray,
     positions: np.ndarray,
@@ -362,6 +464,8 @@ def explained_losses(
     geometries: Sequence[PlaneGeometry],
     *,
     thresholds: QualityThresholds | None = None,
+    base: tuple[np.ndarray, np.ndarray] | None = None,
+    residual: np.ndarray | None = None,
 ) -> np.ndarray:
     """Lost tracks explained by the fitted motion carrying their material out of the slice.
 
@@ -379,6 +483,16 @@ def explained_losses(
     observed ones gross errors).  A study without crossing planes (SA-only)
     explains nothing: its through-plane motion is not observed.
 
+    With the model's ``base`` plane and the tracks' phase ``residual``, a
+    slab the base has entered empties instead of being refilled, and a track
+    of it lost to the contrast floor (its phase search converged: residual
+    below :data:`PHASE_MATCH`) is explained once its fitted material point
+    lies beyond the slab's face (more than half the slice thickness from the
+    plane, no pixel margin) and the fitted motion removed more than one pixel
+    over the slice thickness of its column's myocardium since ED
+    (:func:`slab_myocardium`): the partial volume of the base's exit, where the
+    column's tag contrast falls with its myocardium (module docstring).
+
     Parameters
     ----------
     ed_positions : ndarray of shape (m, 3)
@@ -395,25 +509,44 @@ def explained_losses(
         The study's planes (origin, normal and slice thickness, mm).
     thresholds : QualityThresholds, optional
         Limits of a good frame, applied to the crossing planes' tracks.
+    base : tuple of two ndarrays of shape (3,), optional
+        A point of the ED base plane and its unit normal toward the base, mm
+        (the model's ``base_center`` and ``long_axis``); None: no slab is
+        taken to empty.
+    residual : ndarray of shape (F, m), optional
+        Phase residuals of the tracks, rad (:attr:`ControlTracks.residual
+        <sdm_logic.tagging.ControlTracks.residual>`); None: no loss is known
+        to be a contrast loss, and no slab is taken to empty.
 
     Returns
     -------
     ndarray of shape (F, m), bool
         Lost tracks whose fitted position lies more than half the slice
-        thickness plus one pixel from their plane, in frames where their
-        slab's through-plane motion is observed.
+        thickness plus one pixel from their plane, or, lost to the contrast
+        floor, more than half the slice thickness in a slab the fitted motion
+        emptied, in frames where their slab's through-plane motion is observed.
     """
     valid, gross, plane = np.asarray(valid, bool), np.asarray(gross, bool), np.asarray(plane)
     positions, ed_positions = np.asarray(positions, float), np.asarray(ed_positions, float)
     if positions.shape != (*valid.shape, 3) or ed_positions.shape != positions.shape[1:]:
         raise InputError(f"explained_losses: positions must be (F, m, 3) = {(*valid.shape, 3)} "
                          f"and ed_positions (m, 3), got {positions.shape} and {ed_positions.shape}")
+    if residual is not None and np.shape(residual) != valid.shape:
+        raise InputError(f"explained_losses: residual must be (F, m) = {valid.shape}, got "
+                         f"{np.shape(residual)}")
     normal = np.stack([g.normal for g in geometries])
     origin = np.stack([g.origin for g in geometries])
     half = 0.5 * np.array([g.thickness for g in geometries])
-    reach = half + np.array([np.max(g.spacing) for g in geometries])
-    offset = np.einsum("fmk,mk->fm", positions - origin[plane], normal[plane])
-    out = ~valid & (np.abs(np.nan_to_num(offset)) > reach[plane])
+    pixel = np.array([np.max(g.spacing) for g in geometries])
+    offset = np.abs(np.nan_to_num(
+        np.einsum("fmk,mk->fm", positions - origin[plane], normal[plane])))
+    out = offset > half[plane] + pixel[plane]
+    if base is not None and residual is not None:
+        filled = slab_myocardium(ed_positions, positions, plane, geometries, base)
+        at_ed = slab_myocardium(ed_positions, ed_positions[None], plane, geometries, base)
+        emptied = at_ed - filled > pixel[plane] / (2 * half[plane])
+        out |= emptied & (offset > half[plane]) & (np.asarray(residual) < PHASE_MATCH)
+    out &= ~valid
     crossing = np.abs(normal @ normal.T) < OBSERVING_COSINE
     lim = thresholds or QualityThresholds()
     for p in np.unique(plane[out.any(axis=0)]):
