@@ -751,3 +751,18 @@ def test_stripe_pixels_are_spread_along_the_stripes_by_their_motion_across():
     assert offsets[0] == -offsets[-1] and reach - 0.25 <= offsets[-1] <= reach + 0.25
     assert np.allclose(np.diff(offsets), 0.5) and 0.0 in offsets
     assert np.array_equal(_spread_along(points, 0.0 * moved, normal), points)
+
+
+def test_tag_snr_off_the_certainty_is_no_contrast(recwarn):
+    """A point whose filters gave no response (NaN amplitude, off the certainty) has tag SNR
+    0, silently: the plane's median SNR, which decides the hold and the hand-off, stays a
+    number (one NaN made it NaN, so a plane without tags was not held)."""
+    from sdm_logic.tagging.tracking import _snr
+
+    amp = np.array([[3.0, 4.0], [np.nan, 5.0], [0.0, 0.0], [2.0, 6.0]])
+    noise = np.array([[1.0, 1.0], [1.0, 0.0]])  # (rows, cols); 0 where no pixel was averaged
+    x = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0], [1.0, 0.0]])  # (i, j): 0 / 0 third
+    snr = _snr(amp, noise, x)
+    np.testing.assert_array_equal(snr, [3.0, 0.0, 0.0, 2.0])
+    assert np.median(snr) == 1.0
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

@@ -295,10 +295,8 @@ class _PlaneTracker:
         # no response at all (an ED myocardium the eroded certainty leaves empty) is no contrast
         with np.errstate(divide="ignore", invalid="ignore"):
             self.conf[0] = np.nan_to_num(np.clip(np.min(amp_c / self.amp_ref, axis=1), 0, 1))
-            self.snr[0] = np.nan_to_num(np.min(amp_c, axis=1) / _sample(noise, self.xc[0]),
-                                        nan=0.0, posinf=np.inf)
-            self.snr_dense = [float(np.median(np.nan_to_num(
-                np.min(field.sample(dense)[2], axis=1) / _sample(noise, dense), nan=0.0)))]
+        self.snr[0] = _snr(amp_c, noise, self.xc[0])
+        self.snr_dense = [float(np.median(_snr(field.sample(dense)[2], noise, dense)))]
         if np.median(self.snr[0]) < opt.min_tag_snr:
             raise TrackingError(
                 f"{self.name}: the ED myocardium shows no tag contrast (median tag amplitude "
@@ -322,7 +320,7 @@ class _PlaneTracker:
         self.maps.append(field.pm)
         # tag contrast over the point and its dense neighborhood, in noise units
         noise = self._noise(t, cert)
-        snr_d = np.min(field.sample(xd[t])[2], axis=1) / _sample(noise, xd[t])
+        snr_d = _snr(field.sample(xd[t])[2], noise, xd[t])
         self.snr_dense.append(float(np.median(snr_d)))
         # a held plane resumes only once its tags are back above the contrast floor: below
         # it a search follows faded tags off the material and the few points over the
@@ -350,7 +348,7 @@ class _PlaneTracker:
         conf = np.clip(np.min(amp / self.amp_ref, axis=1), 0, 1) / (1 + (dev / (0.35 * sp)) ** 4)
         conf[~np.isfinite(self.resid[t])] = 0.0
         self.conf[t] = conf
-        snr_c = np.min(amp, axis=1) / _sample(noise, self.xc[t])
+        snr_c = _snr(amp, noise, self.xc[t])
         self.snr[t] = np.minimum(snr_c, np.median(snr_d[self.nbr_s], axis=1))
         faded = self.snr_dense[-1] < _HANDOFF_CHECK * self.snr_dense[0]
         if self.opt.handoff and self.handoff is None and (faded or t % 3 == 0) \
@@ -392,7 +390,7 @@ class _PlaneTracker:
         field = PhaseField(filt(self.frames[t], cert))
         noise = filt.noise_amplitude(self.sigma[t], cert)
         phase_d, _, amp_d = field.sample(xd[t])
-        snr = np.median(np.min(amp_d, axis=1) / _sample(noise, xd[t]))
+        snr = np.median(_snr(amp_d, noise, xd[t]))
         if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
         tgt_d, coherence = signed_targets(self.tgt_d, a, phase_d, self.dense, self.k)
@@ -578,6 +576,13 @@ def _dense_step_px(dense_spacing, tag_px: float, geometry: PlaneGeometry) -> flo
     if dense_spacing == "auto":
         return DENSE_STEP_TAGS * tag_px
     return dense_spacing / float(geometry.spacing.min())
+
+
+def _snr(amp: np.ndarray, noise: float | np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Tag SNR (N,) at points (N, 2): the least of the amplitudes (N, D) over the noise
+    amplitude there; 0 where the filters gave no response (a point off the certainty)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.nan_to_num(np.min(amp, axis=1) / _sample(noise, x), nan=0.0, posinf=np.inf)
 
 
 def _sample(values: float | np.ndarray, x: np.ndarray) -> np.ndarray:
