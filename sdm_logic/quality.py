@@ -108,7 +108,7 @@ hold at any pixel size, tag spacing or heart size):
     rad (1.6 % of a tag period; the tracker accepts a point up to 0.35 rad and a
     converged phase search leaves ~0.003 rad): the typical point then stopped
     short of its phase pair (blurred, wrapped or inconsistent phase).
-:data:`EXTRAPOLATED` ``= 0.5``
+``extrapolated = 0.5`` (:data:`EXTRAPOLATED`)
     A study is questionable (whatever its frames) when more than half of the
     model's myocardium lies beyond its tracked SA slices: most of its
     in-plane motion is then an extrapolation from one end of the stack (one
@@ -160,6 +160,11 @@ __all__ = [
 Verdict = Literal["good", "questionable", "failed"]
 
 
+EXTRAPOLATED = 0.5
+"""Largest fraction of the model's myocardium beyond the tracked SA slices in a good study
+(the default of :attr:`QualityThresholds.extrapolated`)."""
+
+
 @dataclass(frozen=True)
 class QualityThresholds:
     """Limits of the quality verdict (see the module docstring for their meaning).
@@ -176,23 +181,23 @@ class QualityThresholds:
     failed_fraction : float, default 0.5
         Over the frames after ED: fraction of lost observations, of gross
         errors, or of questionable frames beyond which the analysis failed.
+    extrapolated : float, default :data:`EXTRAPOLATED` (0.5)
+        Largest fraction of the model's myocardium beyond the tracked SA
+        slices in a good study (:func:`sa_coverage`).
     """
 
     lost: float = 0.5
     gross: float = 0.5
     residual: float = 0.1
     failed_fraction: float = 0.5
+    extrapolated: float = EXTRAPOLATED
 
     def __post_init__(self) -> None:
-        for name in ("lost", "gross", "failed_fraction"):
+        for name in ("lost", "gross", "failed_fraction", "extrapolated"):
             if not 0 < getattr(self, name) < 1:
                 raise ParameterError(f"QualityThresholds.{name} must lie in (0, 1)")
         if not (np.isfinite(self.residual) and self.residual > 0):
             raise ParameterError("QualityThresholds.residual must be > 0 rad")
-
-
-EXTRAPOLATED = 0.5
-"""Largest fraction of the model's myocardium beyond the tracked SA slices in a good study."""
 
 
 @dataclass(frozen=True)
@@ -261,14 +266,14 @@ def sa_coverage(
     return SACoverage(int(tracked.sum()), len(tracked), float(hi - lo), extent, out)
 
 
-def _coverage_reasons(coverage: SACoverage | None) -> list[str]:
+def _coverage_reasons(coverage: SACoverage | None, limit: float) -> list[str]:
     """The reason for a questionable SA coverage (empty when covered or unknown)."""
-    if coverage is None or coverage.extrapolated_fraction <= EXTRAPOLATED:
+    if coverage is None or coverage.extrapolated_fraction <= limit:
         return []
     c = coverage
     return [f"SA coverage: {_percent(c.extrapolated_fraction)} of the model's myocardium lies "
             f"beyond the {c.tracked} tracked of {c.planes} SA slices (they span {c.span:.3g} "
-            f"of its {c.extent:.3g} mm along the stack; limit {_percent(EXTRAPOLATED)}): its "
+            f"of its {c.extent:.3g} mm along the stack; limit {_percent(limit)}): its "
             "in-plane motion there is extrapolated, not observed"]
 
 
@@ -359,7 +364,7 @@ class QualityReport:
             "per_plane": per_plane,
             "thresholds": asdict(self.thresholds),
             "sa_coverage": None if self.coverage is None else {
-                **asdict(self.coverage), "limit": EXTRAPOLATED},
+                **asdict(self.coverage), "limit": self.thresholds.extrapolated},
         }
 
 
@@ -671,7 +676,7 @@ def assess(
         no loss is explained.
     coverage : SACoverage, optional
         The tracked SA slices' coverage of the model (:func:`sa_coverage`):
-        more than :data:`EXTRAPOLATED` of the model beyond them makes a study
+        more than ``thresholds.extrapolated`` of the model beyond them makes a study
         that did not fail questionable.  None: not assessed.
 
     Returns
@@ -704,7 +709,7 @@ def assess(
     overall_gross = float((gross[1:] & after).sum() / max(after.sum(), 1))
     failed = _failed_reasons(converged, iterations, overall_lost - overall_explained,
                              overall_gross, bad, lim)
-    uncovered = _coverage_reasons(coverage)
+    uncovered = _coverage_reasons(coverage, lim.extrapolated)
     reasons = uncovered + reasons
     verdict: Verdict = ("failed" if failed else "questionable" if bad.any() or uncovered
                         else "good")

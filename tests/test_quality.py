@@ -466,6 +466,24 @@ def test_sa_coverage_over_the_limit_is_questionable_with_a_reason():
     assert _assess(valid, plane, gross, residual, coverage=q.coverage).verdict == "failed"
 
 
+
+def test_sa_coverage_limit_is_a_threshold():
+    """The coverage limit is adjustable and checked like the other thresholds, and
+    ``summary.json`` records the one used."""
+    points = np.c_[np.zeros((100, 2)), np.arange(100) * 0.1 + 0.05]
+    coverage = sa_coverage(points, _stack([8.0, 2.0, 5.0]), [False, False, True])  # 90 % beyond
+    lenient = QualityThresholds(extrapolated=0.95)
+    q = _assess(*_clean(), coverage=coverage, thresholds=lenient)
+    assert (q.verdict, q.reasons) == ("good", [])
+    assert q.to_dict()["sa_coverage"]["limit"] == 0.95
+    assert q.to_dict()["thresholds"]["extrapolated"] == 0.95
+    strict = _assess(*_clean(), coverage=coverage, thresholds=QualityThresholds(extrapolated=0.2))
+    assert strict.verdict == "questionable" and "limit 20 %" in strict.reasons[0]
+    assert QualityThresholds().extrapolated == EXTRAPOLATED == 0.5
+    for bad in (0.0, 1.0, float("nan")):
+        with pytest.raises(ParameterError, match="extrapolated"):
+            QualityThresholds(extrapolated=bad)
+
 def test_three_slices_one_in_the_heart_are_not_good():
     """3 SA slices 3.3 mm apart, from above the base to below the apex, 2 LA planes.
 
