@@ -68,6 +68,9 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "human": ("human", {}),
     "human LA stripes": ("human", {"la_tags": "stripe"}),
     "human SA-only": ("human", {"la_angles_deg": ()}),
+    # the grid at +-45 degrees to the image axes in every plane (the signed SPAMM family then
+    # runs along them), as many clinical protocols lay it
+    "human tags 45deg": ("human", {"tag_angle_deg": 45.0}),
     # 14 slices 8 mm apart, 8 mm above the base to 6 mm below the epicardial apex
     "human 14 SA base+8..apex-6": ("human", {"n_sa": 14, "sa_base_offset": -8.0}),
     # diagnostic, not in the default matrix: the human study with saturation tags (no
