@@ -159,7 +159,7 @@ def test_to_dict_layout_is_json(tmp_path):
     assert sa2["lost_fraction"][2] == 1.0 and sa2["gross_error_fraction"][2] is None
     assert len(sa2["median_phase_residual_rad"]) == F
     assert d["thresholds"] == {"lost": 0.5, "gross": 0.5, "residual": 0.1,
-                               "failed_fraction": 0.5}
+                               "failed_fraction": 0.5, "extrapolated": 0.5}
 
 
 def test_gross_error_flags():

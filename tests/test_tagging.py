@@ -617,16 +617,18 @@ def test_human_stripe_plane_stays_on_the_material_through_the_handoff():
     assert kept.mean(axis=1).min() < 0.85  # the hand-off happened: the faded stripes lose points
 
 
-def _human_slice(**changes):
-    """One SA slice of the human preset tracked with the dense grid: the tracks and their
-    in-plane error (F, N) against where the phantom shows them, pixels (NaN out of the slab)."""
+def _human_slice(index=0, **changes):
+    """SA slice ``index`` of the human preset (the slices above it simulated too, so its noise
+    is the full study's) tracked with the dense grid: the tracks and their in-plane error
+    (F, N) against where the phantom shows them, pixels (NaN out of the slab)."""
     phantom_mod = pytest.importorskip("sdm_logic.phantom")
-    params = phantom_mod.PhantomParameters.preset("human", n_sa=1, la_angles_deg=(), **changes)
+    params = phantom_mod.PhantomParameters.preset("human", n_sa=index + 1, la_angles_deg=(),
+                                                  **changes)
     ph = phantom_mod.simulate(params, seed=0)
-    plane = ph.study.planes[0]
+    plane = ph.study.planes[index]
     tracks = track_plane(plane.images, plane.labels == ph.study.myocardium_label,
                          plane.geometry, dense_spacing="auto")
-    truth = np.stack([ph.apparent_inplane(0, tracks.pixels[0], f)
+    truth = np.stack([ph.apparent_inplane(index, tracks.pixels[0], f)
                       for f in range(tracks.n_frames)])
     return ph, tracks, np.hypot(*(tracks.pixels - truth).transpose(2, 0, 1))
 
@@ -665,6 +667,20 @@ def test_basal_human_slice_finds_its_tracks_again_when_its_material_returns(tag_
     assert np.median(err[late][valid]) < 1.0
     assert not tracks.valid[tracks.n_frames // 3].any()  # nothing observed without tags
 
+
+
+def test_human_slice_at_snr_10_hands_off_once_the_signed_family_is_trackable():
+    """The human preset's SA1 alone at SNR 10 (the low end of clinical tagged MRI): its
+    signed SPAMM family passes every hand-off test in frame 5 (SNR 5.4, 1.2x the fading tag
+    family's, coherence 0.74) but stayed under the fixed SNR 6 the hand-off asked for, so the
+    fading tag family was tracked on, the coherence decayed and the tracks ran off (0.05-0.28
+    valid after ES, 1-6 px).  The hand-off asks for the contrast floor."""
+    ph, tracks, err = _human_slice(1, snr=10.0)
+    after = slice(ph.es_frame + 1, None)
+    seen = np.isfinite(err[after])
+    valid = tracks.valid[after] & seen
+    assert valid.sum() / seen.sum() > 0.8
+    assert np.median(err[after][valid]) < 0.6
 
 def test_faded_magnitude_spamm_is_tracked_on_the_signed_family():
     """Tags fading below half their ED depth: |f cos a cos b + 1 - f| has no energy left at the

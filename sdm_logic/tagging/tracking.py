@@ -46,8 +46,7 @@ _REACH = 0.8  # pixels: tracked ED pixel to myocardium pixel, see _certainty
 # of a filter bank's responses over its noise amplitude), faded tags at the contrast floor 4
 _NO_TAGS_SNR = 2.0
 _HANDOFF_CHECK = 0.9  # look for the signed SPAMM family every frame below this x ED tag SNR
-_HANDOFF_SNR = 6.0  # least tag SNR of the signed family at the hand-off
-_HANDOFF_RATIO = 1.0  # ... and at least the tag family's SNR
+_HANDOFF_RATIO = 1.0  # the signed family's tag SNR at the hand-off: the tag family's at least
 # ... and it carries the ED lattice: the mean resultant length of its measured phases about
 # the ones the ED tag phases predict, which is about the fraction of the points it locates
 # (the rest random), is at least one half: most points follow the lattice
@@ -373,13 +372,13 @@ class _PlaneTracker:
         offset ``1 - f`` before that (the dark lines move off the tag
         centers); the signed pattern's own family
         (:func:`~sdm_logic.tagging.lattice.signed_family`) is unbiased and grows
-        as the tags fade.  Once its tag SNR over the tracked myocardium is
-        ``_HANDOFF_SNR`` and the tag family's, and its phases follow the ED
-        lattice (coherence ``_HANDOFF_COHERENCE``: an image without the
-        signed pattern, e.g. saturation tags, shows the new family's filters
-        only anatomy), every point's target in it is derived from its ED tag
-        phases unwrapped along the ED lattice
-        (:func:`~sdm_logic.tagging.lattice.signed_targets`: the measurement in
+        as the tags fade.  Once its tag SNR over the tracked myocardium reaches
+        the contrast floor ``min_tag_snr`` (its tracks would be observed) and the
+        tag family's, and its phases follow the ED lattice (coherence
+        ``_HANDOFF_COHERENCE``: an image without the signed pattern, e.g.
+        saturation tags, shows the new family's filters only anatomy), every
+        point's target in it is derived from its ED tag phases unwrapped along
+        the ED lattice (:func:`~sdm_logic.tagging.lattice.signed_targets`: the measurement in
         frame ``t`` only resolves the one global sign a magnitude image hides),
         so no tracking error is carried over.
         """
@@ -391,7 +390,7 @@ class _PlaneTracker:
         noise = filt.noise_amplitude(self.sigma[t], cert)
         phase_d, _, amp_d = field.sample(xd[t])
         snr = np.median(_snr(amp_d, noise, xd[t]))
-        if not (snr >= _HANDOFF_SNR and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
+        if not (snr >= opt.min_tag_snr and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
         tgt_d, coherence = signed_targets(self.tgt_d, a, phase_d, self.dense, self.k)
         if coherence.min() < _HANDOFF_COHERENCE:
