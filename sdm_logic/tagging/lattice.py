@@ -197,12 +197,8 @@ def signed_targets(
     pred = (linear + c + wrap(phi - linear - c)) @ a.T / 2
     seen = np.isfinite(measured)
     diff = seen * np.exp(1j * np.where(seen, measured - pred, 0.0))
-    count = np.maximum(seen.sum(axis=0), 1)
-    # the offset modulo pi from the doubled differences (robust to a point off by a half
-    # period), then the global sign from the differences themselves
-    offset = np.angle(np.sum(diff ** 2, axis=0)) / 2
-    mean = np.sum(diff * np.exp(-1j * offset), axis=0) / count
-    offset = offset + np.pi * (mean.real < 0)
+    mean = np.sum(diff, axis=0) / np.maximum(seen.sum(axis=0), 1)
+    offset = np.pi * (mean.real < 0)
     return wrap(pred + offset), np.abs(mean)
 
 
