@@ -299,6 +299,30 @@ def test_signed_targets_follow_the_ed_lattice_not_the_noisy_measurement(n_sets):
     assert np.all(incoherent < 0.1)
 
 
+@pytest.mark.parametrize("n_sets", [1, 2])
+def test_signed_targets_carry_no_common_error_of_the_tracked_positions(n_sets):
+    """The measurement is taken where the points were tracked in the hand-off frame, off the
+    truth by a common error (human LA3, 20-degree tags: up to 0.05 signed periods along a
+    wave vector).  Halved unwrapped tag phases are the signed phases modulo pi, so the
+    measurement only picks the global sign: the targets are exact, where a free offset
+    takes over the positions' mean error (here 0.5-0.6 rad, every later frame off by it)."""
+    rng = np.random.default_rng(3)
+    angles = np.radians([20.0, 110.0][:n_sets])
+    k = 2 * np.pi / 7.0 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    positions = rng.uniform(0, 60, size=(2000, 2))
+    unwrapped = positions @ k.T - 1.2 + rng.normal(0, 0.2, size=(2000, n_sets))
+    s, a = signed_family(k)
+    truth = unwrapped @ a.T / 2 + np.pi
+    error = np.array([1.2, 0.3])  # pixels, common to the tracked positions
+    assert np.abs(s @ error).min() > 0.35
+    measured = wrap(truth + s @ error + rng.normal(0, 0.3, size=truth.shape))
+    targets, coherence = signed_targets(wrap(unwrapped), a, measured, positions, k)
+    assert np.abs(wrap(targets - truth)).max() < 1e-9
+    assert np.all(coherence > 0.9)
+    flipped = signed_targets(wrap(unwrapped), a, wrap(measured + np.pi), positions, k)[0]
+    assert np.abs(wrap(flipped - truth - np.pi)).max() < 1e-9  # the sign from the measurement
+
+
 def test_signed_targets_leave_out_points_that_were_not_measured():
     """Points without a measurement (NaN: a window the fit cannot see) neither move the one
     offset nor dilute the coherence: the targets and coherence are those of the measured

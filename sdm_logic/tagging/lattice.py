@@ -163,10 +163,15 @@ def signed_targets(
     The ED tags are straight, so a point's tag phases are those of the linear
     phase ``k x + c`` of the ED lattice at its ED position plus a small local
     departure: unwrapped that way, ``a phi / 2`` is the point's signed-family
-    phase up to ONE offset common to all points (the global sign a magnitude
-    image hides, and ``c``), which the measurement resolves as the circular
-    mean of its differences.  No point's sign rests on its own, noisy,
-    measurement.
+    phase up to ONE offset common to all points, a multiple of pi (the
+    magnitude of any sinusoid ``cos(psi)`` has its fundamental at ``2 psi``, so
+    the halved tag phase is the signed phase modulo pi; the unwrapping adds
+    multiples of 2 pi per tag set).  The measurement only picks that global
+    sign, the one a magnitude image hides: the one of 0 and pi nearer the
+    circular mean of its differences.  No point's sign rests on its own, noisy,
+    measurement, and the targets carry no error of the tracked positions the
+    measurement was taken at (a free offset would take over their mean error
+    along the signed wave vectors).
 
     Parameters
     ----------
@@ -186,7 +191,8 @@ def signed_targets(
     Returns
     -------
     targets : ndarray of shape (N, D)
-        The points' signed-family phases, rad, exact to the precision of ``phi``.
+        The points' signed-family phases, rad, exact to the precision of ``phi``
+        (whatever the measurement's common error, short of a quarter period).
     coherence : ndarray of shape (D,)
         Per direction the mean resultant length of ``measured - targets``, in
         [0, 1]: near 1 when the measured family carries the ED lattice, near 0
