@@ -340,10 +340,11 @@ def test_refiner_wavevectors_after_the_hand_off_come_from_the_image(deformed_gri
     assert np.median(k_error) < 0.03
     assert np.median(np.hypot(*(placed - truth)[good].T)) < 0.3
 
-def _ring_at_the_hand_off():
+def _ring_at_the_hand_off(handoff_error=(0.0, 0.0)):
     """A ring of radius 12-22 px thickening incompressibly (through-plane stretch 0.85,
     endocardium to 9 px), signed 1-1 SPAMM of 7 px tags (the family's period 9.9 px, about
-    the wall), no noise: a refiner of its points handed off to the signed family at ES."""
+    the wall), no noise: a refiner of its points handed off to the signed family at ES, from
+    the points' positions there off by ``handoff_error`` (pixels, common to all)."""
     size, spacing, c = 72, 7.0, np.array([35.7, 36.2])
     r_in, r_out, endo, lam_l = 12.0, 22.0, 9.0, 0.85
     th = np.deg2rad([45.0, -45.0])
@@ -370,7 +371,7 @@ def _ring_at_the_hand_off():
     moved = c + (pts - c) * (es_radius(radius) / radius)[:, None]
     frame, cert = image(X, 0.3, es_ring), es_ring.reshape(size, size).astype(float)
     signed, a = signed_family(k0)
-    refiner.hand_off(signed, a, frame, cert, moved)
+    refiner.hand_off(signed, a, frame, cert, moved + np.asarray(handoff_error))
     u = (moved - c) / np.hypot(*(moved - c).T)[:, None]
     stretch = (radius / (lam_l * es_radius(radius)), es_radius(radius) / radius)
     return refiner, frame, cert, moved, u, stretch, signed
@@ -401,6 +402,23 @@ def test_refiner_reaches_the_phase_pair_in_the_first_frame_after_the_hand_off():
     assert good.mean() > 0.9
     assert np.median(residual[good]) < 1e-3
     assert np.median(np.hypot(*(placed - moved)[good].T)) < 0.2
+
+
+def test_refiner_targets_after_the_hand_off_carry_no_error_of_its_frame():
+    """The hand-off resolves the signed family's sign where the points were tracked in its
+    frame, here 0.8 px off the truth along both axes (the signed wave vectors): the targets
+    stay those of the material, so the refiner places the points where it does after a
+    hand-off from the true positions, on the material (a free offset took over the error:
+    median 1.1 px off)."""
+    placed = []
+    for error in ((0.0, 0.0), (0.8, -0.8)):
+        refiner, frame, cert, moved, _, _, _ = _ring_at_the_hand_off(handoff_error=error)
+        x, residual = refiner.step(frame, cert, moved)
+        placed.append(np.where(np.isfinite(residual)[:, None], x, np.nan))
+    good = np.isfinite(placed[1][:, 0])
+    assert good.mean() > 0.9
+    assert np.nanmax(np.abs(placed[1] - placed[0])) < 1e-6
+    assert np.median(np.hypot(*(placed[1] - moved)[good].T)) < 0.2
 
 
 def test_local_gradients_of_an_affine_map():
