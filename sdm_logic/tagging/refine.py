@@ -410,9 +410,10 @@ class DenseRefiner:
         The new family's ED wave vectors are ``nominal = a k / 2`` (2, 2) of the
         current ones (:func:`~sdm_logic.tagging.lattice.signed_family`); the
         points' targets follow from their ED targets unwrapped along the ED
-        lattice, with the one global offset resolved by the new family's phases
+        lattice, with the one global sign resolved by the new family's phases
         fitted at ``positions`` (N, 2) in ``image`` where the window holds
-        enough myocardium (:func:`~sdm_logic.tagging.lattice.signed_targets`).
+        enough myocardium (:func:`~sdm_logic.tagging.lattice.signed_targets`):
+        an error of ``positions`` does not enter the targets.
         """
         old = self.nominal
         old_spacing = mean_spacing(old)
