@@ -335,7 +335,9 @@ class NormalSystem:
     def predict(self, S: np.ndarray) -> np.ndarray:
         """Model observations, (q, r), for observed displacement vectors ``S`` (q, r)."""
         if self.Hq is not None:
-            return self.Hq @ S
+            # H_q is symmetric as formed, so H_q S = (S^T H_q)^T: OpenBLAS runs this shape of a
+            # few columns 13-30 % faster (benchmarks/README.md, "Session 9"; rounding 1e-15)
+            return (S.T @ self.Hq).T
         _, Hu = self._full_targets(S)
         if self._axis_aligned:
             return Hu.reshape(self.q, -1)
