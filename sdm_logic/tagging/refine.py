@@ -122,9 +122,10 @@ class LocalTagFit:
             Whether the window held enough myocardium for a well-posed fit
             (phases without support are not meaningful).
         """
-        coef, support = self._solve(image, certainty, x, k, dk, slopes=False)
+        window = self._windows(image, certainty, x)
+        coef = window.coefficients(k, dk, 11)
         c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]  # a cos + b sin = Re[(a - i b) exp(i theta)]
-        return np.angle(c), np.abs(c), support
+        return np.angle(c), np.abs(c), window.support
 
     def wavevectors(
         self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray, k: np.ndarray,
@@ -157,34 +158,73 @@ class LocalTagFit:
             that changes a row by more than ``_WAVE_MAX_CHANGE``).
         """
         k = np.array(k, float)
+        window = self._windows(image, certainty, x)  # the same windows in every iteration
         for _ in range(n_iter):
-            coef, _ = self._solve(image, certainty, x, k, None, slopes=True)
+            coef = window.coefficients(k, None, 19)
             c = coef[:, [3, 5]] - 1j * coef[:, [4, 6]]
             g = (coef[:, 11:19:2] - 1j * coef[:, 12:19:2]).reshape(-1, 2, 2)  # [n, axis]
             with np.errstate(divide="ignore", invalid="ignore"):
                 k += np.imag(g / c[..., None])
         return k
 
-    def _solve(self, image, certainty, x, k, dk, *, slopes: bool):
-        """Weighted least-squares coefficients (N, 11; 19 with ``slopes``: columns
-        ``11 + 4 n + 2 axis`` and ``+ 1``, the cos and sin terms of direction ``n`` times
-        ``d[axis]``) of the model, and the support (N,)."""
-        rows, cols = image.shape
+    def _windows(self, image: np.ndarray, certainty: np.ndarray, x: np.ndarray) -> _Windows:
+        """The windows of the points ``x`` (N, 2) in ``image`` and ``certainty``.
+
+        Outside the image the certainty is 0 and the image its nearest edge pixel's
+        (edge padding by more than the offsets' reach; a center further out is moved
+        in for the gather only, where every pixel of its window is outside anyway).
+        """
+        reach = int(np.abs(self.offsets).max())
+        pad = 2 * reach + 1
         f32 = np.float32
+        width = image.shape[1] + 2 * pad
         base = np.round(x).astype(int)
-        pi = base[:, :1] + self.offsets[None, :, 0]
-        pj = base[:, 1:] + self.offsets[None, :, 1]
-        di = (pi - x[:, :1]).astype(f32)
-        dj = (pj - x[:, 1:]).astype(f32)
-        inside = (pi >= 0) & (pi < cols) & (pj >= 0) & (pj < rows)
-        flat = np.clip(pj, 0, rows - 1) * cols + np.clip(pi, 0, cols - 1)
+        frac = base - x  # exact (the fractional part), so ``offset + frac`` rounds once
+        near = np.clip(base, -reach - 1, np.array(image.shape[::-1]) + reach) + pad
+        flat = ((near[:, 1] * width + near[:, 0])[:, None]
+                + (self.offsets[:, 1] * width + self.offsets[:, 0]))
+        return _Windows(
+            (self.offsets[:, 0] + frac[:, :1]).astype(f32),
+            (self.offsets[:, 1] + frac[:, 1:]).astype(f32),
+            self,
+            np.pad(certainty.astype(f32), pad).ravel()[flat],
+            np.pad(image.astype(f32), pad, mode="edge").ravel()[flat],
+        )
+
+
+class _Windows:
+    """The windows of n points (P offsets each) of a :class:`LocalTagFit`, weights included.
+
+    Parameters
+    ----------
+    di, dj : ndarray of shape (n, P), float32
+        Offsets of the window pixels from the centers, pixels.
+    fit : LocalTagFit
+        The window's size.
+    certainty, image : ndarray of shape (n, P), float32
+        The myocardium weights and the image at the window pixels.
+    """
+
+    def __init__(self, di, dj, fit: LocalTagFit, certainty, image) -> None:
+        f32 = np.float32
+        self.di, self.dj = di, dj
         r2 = di * di + dj * dj
-        window = np.exp(f32(-0.5 / self.sigma**2) * r2) * (r2 <= f32(self.radius**2))
-        w = np.where(inside, certainty.ravel()[flat].astype(f32), f32(0)) * window
-        support = w.sum(axis=1) >= _MIN_SUPPORT * self.full_weight
-        w[~support] = window[~support]  # keeps the algebra well-posed; flagged by ``support``
-        n_col = 19 if slopes else 11
-        basis = np.empty((len(x), n_col, pi.shape[1]), f32)
+        window = np.exp(f32(-0.5 / fit.sigma**2) * r2) * (r2 <= f32(fit.radius**2))
+        w = certainty * window
+        self.support = w.sum(axis=1) >= _MIN_SUPPORT * fit.full_weight
+        w[~self.support] = window[~self.support]  # keeps the algebra well-posed; flagged
+        self.sw = np.sqrt(w)
+        self.values = self.sw * image
+
+    def coefficients(self, k: np.ndarray, dk: np.ndarray | None, n_col: int) -> np.ndarray:
+        """Weighted least-squares coefficients (n, ``n_col``) of the model, wave vectors
+        ``k`` (n, 2, 2) and their derivatives ``dk`` (n, 2, 2, 2) or None.
+
+        ``n_col`` 11, or 19 with the slopes (columns ``11 + 4 m + 2 axis`` and ``+ 1``:
+        the cos and sin terms of direction ``m`` times ``d[axis]``).
+        """
+        di, dj, f32 = self.di, self.dj, np.float32
+        basis = np.empty((len(di), n_col, di.shape[1]), f32)
         basis[:, 0], basis[:, 1], basis[:, 2] = 1.0, di, dj
         kk = k.astype(f32)
         if dk is not None:
@@ -198,19 +238,19 @@ class LocalTagFit:
             np.sin(theta, out=basis[:, 4 + 2 * n])
         c1, s1, c2, s2 = basis[:, 3], basis[:, 4], basis[:, 5], basis[:, 6]
         cc, ss, sc, cs = c1 * c2, s1 * s2, s1 * c2, c1 * s2
-        basis[:, 7], basis[:, 8] = cc - ss, sc + cs  # k_1 + k_2
-        basis[:, 9], basis[:, 10] = cc + ss, sc - cs  # k_1 - k_2
-        if slopes:
-            for n in range(2):
-                for a, d in enumerate((di, dj)):
-                    basis[:, 11 + 4 * n + 2 * a] = d * basis[:, 3 + 2 * n]
-                    basis[:, 12 + 4 * n + 2 * a] = d * basis[:, 4 + 2 * n]
-        sw = np.sqrt(w)
-        basis *= sw[:, None, :]
+        np.subtract(cc, ss, out=basis[:, 7])  # k_1 + k_2
+        np.add(sc, cs, out=basis[:, 8])
+        np.add(cc, ss, out=basis[:, 9])  # k_1 - k_2
+        np.subtract(sc, cs, out=basis[:, 10])
+        for n in range(2 if n_col > 11 else 0):
+            for a, d in enumerate((di, dj)):
+                np.multiply(d, basis[:, 3 + 2 * n], out=basis[:, 11 + 4 * n + 2 * a])
+                np.multiply(d, basis[:, 4 + 2 * n], out=basis[:, 12 + 4 * n + 2 * a])
+        basis *= self.sw[:, None, :]
         a = (basis @ basis.transpose(0, 2, 1)).astype(float)
-        rhs = (basis @ (sw * image.ravel()[flat].astype(f32))[..., None]).astype(float)
+        rhs = (basis @ self.values[..., None]).astype(float)
         a += (_RIDGE * np.trace(a, axis1=1, axis2=2) / n_col)[:, None, None] * np.eye(n_col)
-        return np.linalg.solve(a, rhs)[..., 0], support
+        return np.linalg.solve(a, rhs)[..., 0]
 
 
 class WaveVectorFit:
