@@ -293,6 +293,26 @@ def test_local_fit_follows_phase_curvature(deformed_grid):
     assert errors[1] < 1e-3 < 0.01 < errors[0]
 
 
+def test_local_fit_sees_no_myocardium_and_the_edge_pixels_outside_the_image():
+    """Windows crossing the image edge, or wholly outside it, fit as on a larger canvas that
+    extends the image by its edge pixels and the certainty by zeros (exactly equal)."""
+    rng = np.random.default_rng(3)
+    image, cert = rng.random((20, 30)), rng.random((20, 30))
+    x = np.array([[0.375, 0.625], [29.5, 19.25], [15.0, 10.5], [-4.625, 7.0], [32.0, -6.5],
+                  [-30.0, 45.125], [12.5, 3.0]])
+    k = np.broadcast_to(np.array([[0.8, 0.3], [-0.3, 0.8]]), (len(x), 2, 2))
+    dk = np.broadcast_to(0.01 * np.eye(2), (len(x), 2, 2, 2))
+    pad = 60
+    canvas = np.pad(image, pad, mode="edge"), np.pad(cert, pad)
+    fit = LocalTagFit(2.5)
+    for a, b in zip(fit(image, cert, x, k, dk), fit(*canvas, x + pad, k, dk), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(fit.wavevectors(image, cert, x, k),
+                                  fit.wavevectors(*canvas, x + pad, k))
+    support = fit(image, cert, x, k)[2]
+    assert support[[2, 6]].all() and not support[[4, 5]].any()  # inside; wholly outside
+
+
 def _spamm_image(phase, f):
     """Magnitude 1-1 SPAMM ``|f cos(a/2) cos(b/2) + 1 - f|`` of tag phases (P, 2), (64, 64)."""
     return np.abs(f * np.prod(np.cos(0.5 * phase), axis=1) + 1 - f).reshape(64, 64)
