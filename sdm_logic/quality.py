@@ -147,6 +147,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from .errors import InputError, ParameterError
+from .tagging.tracking import _CONVERGED
 
 if TYPE_CHECKING:
     from .imageio import PlaneGeometry
@@ -398,8 +399,8 @@ between their normals is below this (45 degrees): at least 71 % of a displacemen
 other plane's normal then lies in its image plane."""
 
 
-PHASE_MATCH = 0.35
-"""Largest phase residual of a track the tracker accepts, rad (``sdm_logic.tagging.tracking``):
+PHASE_MATCH = _CONVERGED
+"""Largest phase residual of a track the tracker accepts, 0.35 rad (the tracker's own limit):
 a track lost with a smaller one was dropped by the contrast floor (or left the image or the
 plausible myocardium), not by a failed phase match."""
 
