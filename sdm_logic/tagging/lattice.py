@@ -35,7 +35,7 @@ from scipy import fft, ndimage
 from ..errors import InputError, TrackingError
 
 __all__ = ["TagLattice", "detect_lattice", "mean_spacing", "signed_family", "signed_targets",
-           "wrap", "MIN_SPACING_PX"]
+           "straight_lattice", "wrap", "MIN_SPACING_PX"]
 
 MIN_SPACING_PX = 3.0
 """Smallest tag spacing (pixels) a Gabor bank can resolve without aliasing."""
@@ -206,6 +206,35 @@ def signed_targets(
     mean = np.sum(diff, axis=0) / np.maximum(seen.sum(axis=0), 1)
     offset = np.pi * (mean.real < 0)
     return wrap(pred + offset), np.abs(mean)
+
+
+def straight_lattice(phi: np.ndarray, positions: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """The straight ED lattice's tag phases at points, fitted to their measured ED phases.
+
+    ``k x + c`` with ``c`` the circular mean of ``phi - k x``: the phases the
+    points carry when the ED tags are straight, without the departure of each
+    point's own ED measurement.  That departure is the ED Gabor filter's bias
+    (largest at the wall's boundary, where a small or thin wall puts most
+    points); the tag family's later measurements share it, another family's
+    filter does not, so the signed family's targets
+    (:func:`signed_targets`) are derived from these phases.
+
+    Parameters
+    ----------
+    phi : ndarray of shape (N, D)
+        The points' measured ED tag phases, rad.
+    positions : ndarray of shape (N, 2)
+        Their ED positions, pixels.
+    k : ndarray of shape (D, 2)
+        The tag family's wave vectors, rad/pixel.
+
+    Returns
+    -------
+    lattice : ndarray of shape (N, D)
+        Wrapped phases ``k x + c``, rad.
+    """
+    linear = np.asarray(positions, float) @ np.asarray(k, float).T
+    return wrap(linear + np.angle(np.mean(np.exp(1j * (phi - linear)), axis=0)))
 
 
 def mean_spacing(k: np.ndarray) -> float:

@@ -31,7 +31,14 @@ from ..imageio import CinePlane, CineStudy, PlaneGeometry
 from .cavity import complete_to_cavity
 from .geometry import TagOptions, TagSpec, plane_lattice, small_plane, study_lattices
 from .harp import PhaseField, dilate, find_phase_points, newton_search
-from .lattice import TagLattice, mean_spacing, noise_sigma, signed_family, signed_targets
+from .lattice import (
+    TagLattice,
+    mean_spacing,
+    noise_sigma,
+    signed_family,
+    signed_targets,
+    straight_lattice,
+)
 from .options import MAX_MOTION_TAGS, TrackingOptions
 from .phase import GaborFilter, PhaseMap, gabor_bank, wrap
 from .refine import DenseRefiner, dense_grid
@@ -392,11 +399,13 @@ class _PlaneTracker:
         snr = np.median(_snr(amp_d, noise, xd[t]))
         if not (snr >= opt.min_tag_snr and snr >= _HANDOFF_RATIO * self.snr_dense[-1]):
             return
-        tgt_d, coherence = signed_targets(self.tgt_d, a, phase_d, self.dense, self.k)
+        ed_d = straight_lattice(self.tgt_d, self.dense, self.k)
+        tgt_d, coherence = signed_targets(ed_d, a, phase_d, self.dense, self.k)
         if coherence.min() < _HANDOFF_COHERENCE:
             return
         phase_c, _, amp_c = field.sample(self.xc[t, :self.n_tag])
-        self.tgt_c = signed_targets(self.tgt_c, a, phase_c, self.ctrl, self.k)[0]
+        ed_c = straight_lattice(self.tgt_c, self.ctrl, self.k)
+        self.tgt_c = signed_targets(ed_c, a, phase_c, self.ctrl, self.k)[0]
         self.tgt_d, self.handoff, self.k, self.filt, self.erosion = tgt_d, t, k, filt, 0.0
         self.spacing = mean_spacing(k)
         self.amp_ref = np.median(amp_c, axis=0)
