@@ -685,6 +685,22 @@ def test_apical_human_spamm_slice_keeps_its_tracks_after_end_systole():
     assert np.median(err[after][valid]) < 1.0
 
 
+def test_small_apical_slice_keeps_its_tracks_on_the_signed_family():
+    """The most apical SA9 of the human preset at 1.5 mm pixels and 6 mm tags (a ring of 272
+    pixels, its wall a few pixels thick, the signed family's period 5.7 px): its ED Gabor
+    phases depart from the straight ED lattice at the wall's boundary, where most of its
+    points lie.  The signed family's filter does not share that bias, so targets that kept
+    each point's departure put a share of the points a fraction of a period off the pattern:
+    the plane never passed the hand-off test and lost its tracks (0.08 of them valid after
+    ES, 1.5 px off).  The targets come from the straight ED lattice."""
+    ph, tracks, err = _human_slice(9, pixel_spacing=1.5, tag_spacing=6.0, image_size=(140, 140))
+    after = slice(ph.es_frame + 1, None)
+    seen = np.isfinite(err[after])
+    valid = tracks.valid[after] & seen
+    assert valid.sum() / seen.sum() > 0.75
+    assert np.median(err[after][valid]) < 0.6
+
+
 @pytest.mark.parametrize("tag_angle_deg", [0.0, 20.0])
 def test_basal_human_slice_finds_its_tracks_again_when_its_material_returns(tag_angle_deg):
     """The human preset's basal SA0 alone: its material leaves the slab in systole (frames
