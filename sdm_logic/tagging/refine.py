@@ -41,7 +41,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .harp import limit_steps
-from .lattice import mean_spacing, signed_targets, straight_lattice, wrap
+from .lattice import mean_spacing, signed_targets, wrap
 
 __all__ = ["MAX_JUMP_TAGS", "DenseRefiner", "LocalTagFit", "WaveVectorFit", "dense_grid",
            "local_gradients", "refine_points"]
@@ -466,8 +466,7 @@ class DenseRefiner:
         measured, _, support = self.fit(image, certainty, positions, self.k)
         self.ok = self.ok & support & sane
         measured[~self.ok] = np.nan  # only points the fit sees resolve the offset
-        ed = straight_lattice(self.target, self.points, old)
-        self.target = signed_targets(ed, a, measured, self.points, old)[0]
+        self.target = signed_targets(self.target, a, measured, self.points, old)[0]
         self.max_jump *= new_spacing / old_spacing
         self.steps = 2  # the carried corrections are the old family's
 
