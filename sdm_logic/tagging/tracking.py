@@ -384,8 +384,10 @@ class _PlaneTracker:
         tag family's, and its phases follow the ED lattice (coherence
         ``_HANDOFF_COHERENCE``: an image without the signed pattern, e.g.
         saturation tags, shows the new family's filters only anatomy), every
-        point's target in it is derived from its ED tag phases unwrapped along
-        the ED lattice (:func:`~sdm_logic.tagging.lattice.signed_targets`: the measurement in
+        point's target in it is derived from its phases in the straight ED
+        lattice (:func:`~sdm_logic.tagging.lattice.straight_lattice`: not its own ED
+        measurement's boundary bias, which the new family's filter does not share)
+        and :func:`~sdm_logic.tagging.lattice.signed_targets` (the measurement in
         frame ``t`` only resolves the one global sign a magnitude image hides),
         so no tracking error is carried over.
         """
