@@ -26,6 +26,7 @@ from sdm_logic.tagging.lattice import (
     canonical,
     signed_family,
     signed_targets,
+    straight_lattice,
     wrap,
 )
 
@@ -321,6 +322,33 @@ def test_signed_targets_carry_no_common_error_of_the_tracked_positions(n_sets):
     assert np.all(coherence > 0.9)
     flipped = signed_targets(wrap(unwrapped), a, wrap(measured + np.pi), positions, k)[0]
     assert np.abs(wrap(flipped - truth - np.pi)).max() < 1e-9  # the sign from the measurement
+
+
+def test_straight_lattice_drops_the_boundary_bias_of_the_ed_phases():
+    """A small ring whose ED phases carry a boundary bias of 1 rad, equal along both tag
+    directions and of either sign (the human apical SA12: departures up to 0.85 rad at the
+    90th percentile) on a third of its points: the straight lattice is the truth up to the
+    common offset's estimate, and the signed targets from it are right where the raw phases
+    put the biased points' ``(k1 + k2) / 2`` targets about 1 rad off."""
+    rng = np.random.default_rng(2)
+    k = 2 * np.pi / 5.4 * np.eye(2)
+    angle = rng.uniform(0, 2 * np.pi, 300)
+    positions = 30.0 + rng.uniform(3.0, 5.5, 300)[:, None] * np.stack(
+        [np.cos(angle), np.sin(angle)], axis=1)
+    truth = positions @ k.T + [0.7, -1.9]
+    edge = rng.random(300) < 1 / 3  # toward the wall's middle from either boundary
+    bias = np.where(edge, rng.choice([-1.0, 1.0], 300), 0.0)[:, None] * [1.0, 1.0]
+    phi = wrap(truth + bias)
+    lattice = straight_lattice(phi, positions, k)
+    error = wrap(lattice - truth)
+    assert np.ptp(error, axis=0).max() < 1e-9 and np.abs(error).max() < 0.1
+    _, a = signed_family(k)
+    signed = truth @ a.T / 2
+    measured = wrap(signed + rng.normal(0, 0.2, signed.shape))
+    raw = signed_targets(phi, a, measured, positions, k)[0]
+    fixed = signed_targets(lattice, a, measured, positions, k)[0]
+    assert np.abs(wrap(raw - signed)).max() > 0.9
+    assert np.abs(wrap(fixed - signed)).max() < 0.1
 
 
 def test_signed_targets_leave_out_points_that_were_not_measured():
