@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as la
 
 from .system import NormalSystem
 
@@ -148,7 +149,13 @@ def solve_l1l2(
     against its energy, ``1e4 lam ||z - w||^2 <= tol |F|``, and later
     iterations fit only the columns still running; measured (``benchmarks/README.md``),
     ``tol = 1e-6`` then leaves the objective within 2e-11 relative and the
-    positions within 4e-6 mm of a ``tol = 1e-13`` solution.
+    positions within 4e-6 mm of a ``tol = 1e-13`` solution.  Once a column's
+    support (its nonzero errors, the missing entries among them) has stayed the
+    same for :data:`STABLE_SUPPORT` iterations, the minimizer with that support is
+    solved for directly (:class:`_SupportStep`) and kept if it lowers the energy:
+    on the human phantom 60 + 29 iterations instead of 178 + 145 for the two fits
+    of ``sdm run``, and positions within 6e-4 mm of a ``tol = 1e-12`` solution
+    instead of 9.8e-3 mm (``benchmarks/README.md``, "Session 10").
 
     ``tau`` may vary per entry: 0 marks missing observations (no data term),
     ``inf`` entries carry no error term (plain least squares, used for LDM
@@ -175,6 +182,7 @@ def solve_l1l2(
     plain = np.ones(Y.shape[1], dtype=bool)  # columns whose step starts at the kept point
     active = np.ones(Y.shape[1], dtype=bool)  # columns not yet converged
     energies = [Fx.sum()]
+    step = _SupportStep(system, Y, tau) if groups is None and system.dense_observations else None
     for _ in range(max_iter - 1):
         c = np.flatnonzero(active)
         z = shrink(Pw[:, c] - Y[:, c], tau[:, c], groups)
@@ -190,7 +198,80 @@ def solve_l1l2(
         if not active.any():
             break
         _extrapolate(active, c, keep, t, plain, (x, x_prev, z, w), (Px, Px_prev, Pz, Pw))
+        if step is not None:
+            step.attempt(c, z, Pz, active, (x, Px, Fx, w, Pw, t, plain), energy)
     return Solution(Y + x, Px, x, np.array(energies), not active.any())
+
+
+STABLE_SUPPORT = 2
+"""Iterations a column's support must stay the same before :class:`_SupportStep` tries it:
+on the human phantom (``benchmarks/README.md``, "Session 10") 1, 2 and 3 cost the same CPU
+time within 6 %, 5 a little more (later steps, more iterations)."""
+
+
+class _SupportStep:
+    """The exact minimizer of a column once its support has settled (an active-set step).
+
+    With the nonzero entries ``A`` of the column's proximal point ``z`` and their
+    signs ``s``, the minimizer with that support and those signs is ``z + d`` with
+    ``(I - H)_AA d_A = -g_A - tau_A s_A``, ``g = (I - H)(y + z) = y + z - H (y + z)``
+    (the optimality condition of Eq. 5 on ``A``; a dense Cholesky of the size of
+    ``A``; missing entries, ``tau = 0``, are always in ``A``).  Where the signs and
+    the thresholds off ``A`` hold there, it is the column's minimizer and the next
+    proximal step leaves it (to rounding), so the usual stopping rule ends the column.
+    A column is tried once per settled support, and its candidate is kept only where it
+    lowers the column's energy (the momentum then restarts from it), so the energy
+    still never increases whatever the candidate.  Needs the dense observation blocks
+    and per-entry thresholds (no ``groups``).
+    """
+
+    def __init__(self, system: NormalSystem, Y: np.ndarray, tau: np.ndarray) -> None:
+        self.system, self.Y, self.tau = system, Y, tau
+        self.support = np.zeros(Y.shape, dtype=bool)  # each column's last proximal support
+        self.stable = np.zeros(Y.shape[1], dtype=int)  # iterations it has stayed the same
+
+    def attempt(self, c, z, Pz, active, state, energy) -> None:
+        """Record the supports of the columns ``c`` (proximal points ``z``, fits ``Pz``)
+        and step the active ones whose support has just settled.
+
+        ``state`` is ``(x, Px, Fx, w, Pw, t, plain)`` of :func:`solve_l1l2`,
+        updated in place where a candidate is kept; ``energy(e, P, cols)`` as there.
+        """
+        nz = z != 0
+        same = np.all(nz == self.support[:, c], axis=0)
+        self.stable[c] = np.where(same, self.stable[c] + 1, 0)
+        self.support[:, c] = nz
+        ready = np.flatnonzero(active[c] & (self.stable[c] == STABLE_SUPPORT) & nz.any(axis=0))
+        steps = [(k, self._step(z[:, k], Pz[:, k], c[k])) for k in ready]
+        steps = [(c[k], d) for k, d in steps if d is not None]
+        if not steps:
+            return
+        cols = np.array([col for col, _ in steps])
+        cand = np.stack([d for _, d in steps], axis=1)
+        P = self.system.predict(self.Y[:, cols] + cand)
+        F = energy(cand, P, cols)
+        x, Px, Fx, w, Pw, t, plain = state
+        better = F < Fx[cols]
+        for kept, new in ((x, cand), (Px, P), (w, cand), (Pw, P)):
+            kept[:, cols] = np.where(better, new, kept[:, cols])
+        Fx[cols] = np.where(better, F, Fx[cols])
+        t[cols] = np.where(better, 1.0, t[cols])
+        plain[cols] |= better
+
+    def _step(self, z: np.ndarray, Pz: np.ndarray, col: int) -> np.ndarray | None:
+        """Candidate ``z + d`` of column ``col``, (q,); None if ``(I - H)_AA`` is not
+        numerically positive definite."""
+        A = np.flatnonzero(z)
+        g = self.Y[A, col] + z[A] - Pz[A]
+        M = -self.system.observation_block(A, A)
+        M[np.diag_indices_from(M)] += 1.0
+        try:
+            factor = la.cho_factor(M, check_finite=False)
+        except la.LinAlgError:
+            return None
+        out = z.copy()
+        out[A] -= la.cho_solve(factor, g + self.tau[A, col] * np.sign(z[A]), check_finite=False)
+        return out
 
 
 def _extrapolate(active, c, keep, t, plain, points, fits) -> None:
