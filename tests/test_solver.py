@@ -13,6 +13,7 @@ from sdm_logic import (
     SparseDeformableModel,
 )
 from sdm_logic.graph import build_graph
+from sdm_logic.solver import iterations
 from sdm_logic.solver.system import NormalSystem, build_D, build_K
 
 METHODS = ["ldm", "l1", "l1l2"]
@@ -241,6 +242,35 @@ def test_l1l2_energy_monotone_and_fast(rng, group):
         rel_change = -np.diff(E) / E[1:]
         first_below.append(int(np.argmax(rel_change < 1e-6)) + 1)
     assert np.median(first_below) < 30, first_below
+
+
+def test_l1l2_settled_support_step_reaches_the_minimizer(rng, monkeypatch):
+    """The direct step on a settled support ends at Eq. 5's minimizer in fewer iterations.
+
+    Partial observations, missing entries and gross errors, the default tolerance: the
+    fit lands on the cvxpy minimizer to rounding (measured 4e-13 mm; the plain
+    iterations, the step disabled, stop 4e-5 mm from it at that tolerance).
+    """
+    pts = shell_points(rng, 160)
+    idx = rng.choice(len(pts), 40, replace=False)
+    targets = affine_map(pts[idx]) + rng.normal(0, 0.05, (40, 3))
+    targets[:4] += rng.normal(0, 1.5, (4, 3))
+    basis = random_bases(rng, 40, 2)
+    valid = np.ones(40, bool)
+    valid[[5, 11, 17, 23, 29]] = False
+    sdm = SparseDeformableModel(pts, neighbors=10, ridge=0.0)
+    system = sdm.system(idx, basis=basis)
+    gamma = sdm.default_gamma()
+    kw = dict(method="l1l2", gamma=gamma, basis=basis, valid=valid, system=system)
+    fit = sdm.fit(idx, targets, **kw)
+    monkeypatch.setattr(iterations, "STABLE_SUPPORT", 10**9)
+    plain = sdm.fit(idx, targets, **kw)
+    _, ref_pos = _cvxpy_reference(pts, idx[valid], targets[valid], sdm, "l1l2", 1.0, gamma,
+                                  basis[valid], False)
+    err, err_plain = (np.abs(f.positions - ref_pos).max() for f in (fit, plain))
+    assert fit.converged and plain.converged
+    assert fit.n_iter < plain.n_iter, (fit.n_iter, plain.n_iter)
+    assert err < 1e-8, (err, err_plain)
 
 
 # --------------------------------------------------------------------------- acceptance 4
