@@ -205,8 +205,8 @@ def solve_l1l2(
 
 STABLE_SUPPORT = 2
 """Iterations a column's support must stay the same before :class:`_SupportStep` tries it:
-on the human phantom (``benchmarks/README.md``, "Session 10") 1, 2 and 3 cost the same CPU
-time within 6 %, 5 a little more (later steps, more iterations)."""
+on the human phantom (``benchmarks/README.md``, "Session 10") 1 and 2 cost the same CPU
+time, 3 and 5 6 % more (later steps, more iterations)."""
 
 
 class _SupportStep:
