@@ -198,8 +198,7 @@ def signed_targets(
         [0, 1]: near 1 when the measured family carries the ED lattice, near 0
         when it shows something else (anatomy, noise).
     """
-    linear = np.asarray(positions, float) @ np.asarray(k, float).T
-    c = np.angle(np.mean(np.exp(1j * (phi - linear)), axis=0))
+    linear, c = _lattice_fit(phi, positions, k)
     pred = (linear + c + wrap(phi - linear - c)) @ a.T / 2
     seen = np.isfinite(measured)
     diff = seen * np.exp(1j * np.where(seen, measured - pred, 0.0))
@@ -233,8 +232,16 @@ def straight_lattice(phi: np.ndarray, positions: np.ndarray, k: np.ndarray) -> n
     lattice : ndarray of shape (N, D)
         Wrapped phases ``k x + c``, rad.
     """
+    linear, c = _lattice_fit(phi, positions, k)
+    return wrap(linear + c)
+
+
+def _lattice_fit(phi, positions, k) -> tuple[np.ndarray, np.ndarray]:
+    """The straight ED lattice ``k x + c`` of points' ED phases ``phi`` (N, D): the linear
+    phases ``k x`` (N, D) at ``positions`` (N, 2) and ``c`` (D,), the circular mean of
+    ``phi - k x``, rad."""
     linear = np.asarray(positions, float) @ np.asarray(k, float).T
-    return wrap(linear + np.angle(np.mean(np.exp(1j * (phi - linear)), axis=0)))
+    return linear, np.angle(np.mean(np.exp(1j * (phi - linear)), axis=0))
 
 
 def mean_spacing(k: np.ndarray) -> float:
